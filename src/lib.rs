@@ -1,0 +1,29 @@
+//! # gbac
+//!
+//! Deep reinforcement learning with active perception, in pure Rust. A gbac agent never
+//! sees a whole frame: each step it sees a *glimpse*, a few multi-resolution patches
+//! around a location it chose, and it learns both where to look and what to do. The first
+//! citizen is GBAC, the Glimpse-Based Actor-Critic: a recurrent attention model trained with
+//! PPO, with PPO, PPO+LSTM and PPO with random glimpses as its baselines.
+//!
+//! This crate is the facade: it re-exports each stage of the data's path under one name
+//! and chooses the device the networks run on.
+//!
+//! - [`glimpse`]: the retina, from frames to glimpses ([`gbac_glimpse`]).
+//! - [`device`]: the default compute device (burn-flex on the CPU).
+//!
+//! ```
+//! use gbac::glimpse::{FrameShape, Retina, RetinaConfig};
+//!
+//! let retina = Retina::new(&RetinaConfig::new(40, 3), FrameShape::new(1, 210, 160)).unwrap();
+//! assert_eq!(retina.glimpse_shape(), [3, 40, 40]);
+//! ```
+#![warn(missing_docs)]
+
+pub mod device;
+
+/// The retina: multi-resolution glimpses of frames (re-export of [`gbac_glimpse`]).
+pub use gbac_glimpse as glimpse;
+
+/// burn, at the version gbac is built with, so users name the same types.
+pub use burn;
