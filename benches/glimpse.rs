@@ -6,13 +6,13 @@
 //! table of glimpses/s with the ratios. Pass a filter (`cargo bench --bench glimpse -- 3p`)
 //! to run fewer cases.
 
-use std::cell::RefCell;
-use std::collections::BTreeMap;
+mod support;
+
 use std::hint::black_box;
-use std::time::{Duration, Instant};
 
 use criterion::{BenchmarkId, Criterion, Throughput};
 use gbac::glimpse::{FrameShape, LocationSampler, PatchBox, Retina, RetinaConfig, reference};
+use support::{cell, rate, ratio, timed};
 
 /// The cases of the paper: Atari 3p x 40 and 2p x 80, CarRacing 2p x 40.
 fn cases() -> [(&'static str, RetinaConfig, FrameShape); 3] {
@@ -43,28 +43,9 @@ const PARALLEL: &str = "retina, rayon";
 const PORT: &str = "straightforward port";
 const READ: &str = "read-only pass";
 
-/// (case index, batch, implementation).
-type Key = (usize, usize, &'static str);
-
-thread_local! {
-    /// Per-iteration seconds of every timed call, by key.
-    static TIMINGS: RefCell<BTreeMap<Key, Vec<f64>>> = RefCell::default();
-}
-
-/// Times `routine` the way criterion asks and keeps the per-iteration time for the table.
-fn timed(key: Key, iters: u64, mut routine: impl FnMut()) -> Duration {
-    let start = Instant::now();
-    for _ in 0..iters {
-        routine();
-    }
-    let elapsed = start.elapsed();
-    TIMINGS.with(|t| {
-        t.borrow_mut()
-            .entry(key)
-            .or_default()
-            .push(elapsed.as_secs_f64() / iters as f64)
-    });
-    elapsed
+/// The timing key of one case, batch and implementation.
+fn key(case: usize, batch: usize, implementation: &str) -> String {
+    format!("{case}/{batch}/{implementation}")
 }
 
 fn frames(shape: FrameShape, batch: usize) -> Vec<u8> {
@@ -107,7 +88,7 @@ fn bench_glimpse(c: &mut Criterion) {
             group.throughput(Throughput::Elements(batch as u64));
             group.bench_function(BenchmarkId::new(FAST, batch), |b| {
                 b.iter_custom(|iters| {
-                    timed((case, batch, FAST), iters, || {
+                    timed(&key(case, batch, FAST), iters, || {
                         retina
                             .extract_into(black_box(&frames), &locations, &mut out)
                             .unwrap();
@@ -117,7 +98,7 @@ fn bench_glimpse(c: &mut Criterion) {
             });
             group.bench_function(BenchmarkId::new(PARALLEL, batch), |b| {
                 b.iter_custom(|iters| {
-                    timed((case, batch, PARALLEL), iters, || {
+                    timed(&key(case, batch, PARALLEL), iters, || {
                         retina
                             .par_extract_into(black_box(&frames), &locations, &mut out)
                             .unwrap();
@@ -127,7 +108,7 @@ fn bench_glimpse(c: &mut Criterion) {
             });
             group.bench_function(BenchmarkId::new(PORT, batch), |b| {
                 b.iter_custom(|iters| {
-                    timed((case, batch, PORT), iters, || {
+                    timed(&key(case, batch, PORT), iters, || {
                         black_box(reference::extract(
                             &config,
                             shape,
@@ -139,7 +120,7 @@ fn bench_glimpse(c: &mut Criterion) {
             });
             group.bench_function(BenchmarkId::new(READ, batch), |b| {
                 b.iter_custom(|iters| {
-                    timed((case, batch, READ), iters, || {
+                    timed(&key(case, batch, READ), iters, || {
                         black_box(read_only_pass(black_box(&frames), shape, &boxes));
                     })
                 })
@@ -149,39 +130,19 @@ fn bench_glimpse(c: &mut Criterion) {
     }
 }
 
-fn median(values: &[f64]) -> f64 {
-    let mut sorted = values.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    sorted[sorted.len() / 2]
-}
-
 /// One row per case and batch: glimpses/s of each implementation (median over criterion's
 /// samples), then the retina's speed-up over the port and its cost against reading.
 fn print_table() {
-    let timings = TIMINGS.with(|t| t.take());
-    if timings.is_empty() {
-        return;
-    }
-    let rate = |case, batch, implementation| {
-        timings
-            .get(&(case, batch, implementation))
-            .map(|per_iter| batch as f64 / median(per_iter))
-    };
     let threads = rayon::current_num_threads();
     println!("\nglimpses/s (median of criterion's samples; rayon: {threads} threads)");
     println!(
         "| case | batch | {FAST} | {PARALLEL} | {PORT} | {READ} | retina / port | read / retina | rayon / 1 thread |"
     );
     println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|");
-    let cell = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.0}"));
-    let ratio = |a: Option<f64>, b: Option<f64>| match (a, b) {
-        (Some(a), Some(b)) => format!("{:.1}x", a / b),
-        _ => "-".to_string(),
-    };
     for (case, (name, _, _)) in cases().into_iter().enumerate() {
         for batch in BATCHES {
             let [fast, parallel, port, read] =
-                [FAST, PARALLEL, PORT, READ].map(|i| rate(case, batch, i));
+                [FAST, PARALLEL, PORT, READ].map(|i| rate(&key(case, batch, i), batch));
             if [fast, parallel, port, read].iter().all(Option::is_none) {
                 continue;
             }
@@ -200,11 +161,7 @@ fn print_table() {
 }
 
 fn main() {
-    let mut criterion = Criterion::default()
-        .warm_up_time(Duration::from_millis(500))
-        .measurement_time(Duration::from_secs(2))
-        .sample_size(20)
-        .configure_from_args();
+    let mut criterion = support::criterion();
     bench_glimpse(&mut criterion);
     criterion.final_summary();
     print_table();

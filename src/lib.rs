@@ -9,6 +9,7 @@
 //! This crate is the facade: it re-exports each stage of the data's path under one name
 //! and chooses the device the networks run on.
 //!
+//! - [`envs`]: environments, vectorised stepping, wrappers, native tasks ([`gbac_envs`]).
 //! - [`glimpse`]: the retina, from frames to glimpses ([`gbac_glimpse`]).
 //! - [`device`]: the default compute device (burn-flex on the CPU).
 //!
@@ -21,6 +22,10 @@
 #![warn(missing_docs)]
 
 pub mod device;
+
+/// Environments: the `Env` and `VecEnv` traits, wrappers, native tasks (re-export of
+/// [`gbac_envs`]).
+pub use gbac_envs as envs;
 
 /// The retina: multi-resolution glimpses of frames (re-export of [`gbac_glimpse`]).
 pub use gbac_glimpse as glimpse;

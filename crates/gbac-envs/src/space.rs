@@ -1,0 +1,256 @@
+//! Observation and action spaces.
+
+use std::fmt;
+
+use crate::error::EnvError;
+
+/// Shape of an observation: a `u8` frame `[channels, height, width]`, channel-major.
+///
+/// ```
+/// use gbac_envs::ObservationSpec;
+///
+/// let spec = ObservationSpec::new(1, 210, 160);
+/// assert_eq!(spec.len(), 33_600);
+/// assert_eq!(spec.to_string(), "1x210x160");
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct ObservationSpec {
+    /// Channels `C` (1 for gray, 3 for RGB).
+    pub channels: usize,
+    /// Height `H` in pixels.
+    pub height: usize,
+    /// Width `W` in pixels.
+    pub width: usize,
+}
+
+impl ObservationSpec {
+    /// A `channels x height x width` frame.
+    pub fn new(channels: usize, height: usize, width: usize) -> Self {
+        Self {
+            channels,
+            height,
+            width,
+        }
+    }
+
+    /// Values in one frame, `C * H * W`.
+    pub fn len(&self) -> usize {
+        self.channels * self.height * self.width
+    }
+
+    /// Whether a frame holds no values.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Values in one channel plane, `H * W`.
+    pub fn plane_len(&self) -> usize {
+        self.height * self.width
+    }
+}
+
+impl fmt::Display for ObservationSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}x{}x{}", self.channels, self.height, self.width)
+    }
+}
+
+/// The actions an environment accepts.
+///
+/// ```
+/// use gbac_envs::{Action, ActionSpace};
+///
+/// let steer = ActionSpace::continuous(vec![-1.0, 0.0], vec![1.0, 1.0]).unwrap();
+/// assert!(steer.check(Action::Continuous(&[0.5, 0.5])).is_ok());
+/// assert!(steer.check(Action::Continuous(&[0.5, 1.5])).is_err());
+/// assert_eq!(steer.to_string(), "Box(low=[-1, 0], high=[1, 1])");
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub enum ActionSpace {
+    /// `n` actions, `0..n`.
+    Discrete(usize),
+    /// Real vectors with each component in `[low[i], high[i]]`.
+    Box {
+        /// Lower bounds, one per component.
+        low: Vec<f32>,
+        /// Upper bounds, one per component.
+        high: Vec<f32>,
+    },
+}
+
+impl ActionSpace {
+    /// A box space, checked: bounds of equal, non-zero length, finite, `low <= high`.
+    ///
+    /// # Errors
+    /// [`EnvError::Config`] naming the bad bound.
+    pub fn continuous(low: Vec<f32>, high: Vec<f32>) -> Result<Self, EnvError> {
+        if low.is_empty() || low.len() != high.len() {
+            return Err(EnvError::Config(format!(
+                "a Box action space needs bounds of one non-zero length, got {} low and {} high",
+                low.len(),
+                high.len()
+            )));
+        }
+        if let Some(i) = (0..low.len())
+            .find(|&i| !(low[i].is_finite() && high[i].is_finite() && low[i] <= high[i]))
+        {
+            return Err(EnvError::Config(format!(
+                "Box bound {i} is [{}, {}]: bounds must be finite with low <= high",
+                low[i], high[i]
+            )));
+        }
+        Ok(Self::Box { low, high })
+    }
+
+    /// Number of discrete actions, or of components of a box action.
+    pub fn dim(&self) -> usize {
+        match self {
+            Self::Discrete(n) => *n,
+            Self::Box { low, .. } => low.len(),
+        }
+    }
+
+    /// Whether this is a [`ActionSpace::Discrete`] space.
+    pub fn is_discrete(&self) -> bool {
+        matches!(self, Self::Discrete(_))
+    }
+
+    /// Checks that `action` belongs to this space.
+    ///
+    /// # Errors
+    /// [`EnvError::InvalidAction`] naming the value and the space: a discrete index out of
+    /// range, a vector of the wrong length, a NaN or out-of-bounds component, or an action
+    /// of the other kind.
+    pub fn check(&self, action: Action<'_>) -> Result<(), EnvError> {
+        let invalid = |hint: String| EnvError::InvalidAction {
+            value: action.to_string(),
+            space: self.clone(),
+            hint,
+        };
+        match (self, action) {
+            (Self::Discrete(n), Action::Discrete(a)) if a < *n => Ok(()),
+            (Self::Discrete(n), Action::Discrete(_)) => {
+                Err(invalid(format!("use 0..={}", n.saturating_sub(1))))
+            }
+            (Self::Discrete(n), Action::Continuous(_)) => Err(invalid(format!(
+                "this environment takes a discrete action in 0..{n}"
+            ))),
+            (Self::Box { low, .. }, Action::Discrete(_)) => Err(invalid(format!(
+                "this environment takes a vector of {} real components",
+                low.len()
+            ))),
+            (Self::Box { low, high }, Action::Continuous(a)) => {
+                if a.len() != low.len() {
+                    return Err(invalid(format!(
+                        "it has {} components, the space {}",
+                        a.len(),
+                        low.len()
+                    )));
+                }
+                match (0..a.len()).find(|&i| !(low[i] <= a[i] && a[i] <= high[i])) {
+                    None => Ok(()),
+                    Some(i) => Err(invalid(format!(
+                        "component {i} is {}, outside [{}, {}] (wrap the env in ClipAction to clip)",
+                        a[i], low[i], high[i]
+                    ))),
+                }
+            }
+        }
+    }
+}
+
+impl fmt::Display for ActionSpace {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Discrete(n) => write!(f, "Discrete({n})"),
+            Self::Box { low, high } => {
+                write!(f, "Box(low={}, high={})", Floats(low), Floats(high))
+            }
+        }
+    }
+}
+
+/// One action, borrowed (a continuous action is a slice, so stepping allocates nothing).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Action<'a> {
+    /// An index into a [`ActionSpace::Discrete`] space.
+    Discrete(usize),
+    /// A vector in a [`ActionSpace::Box`] space.
+    Continuous(&'a [f32]),
+}
+
+impl fmt::Display for Action<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Discrete(a) => write!(f, "{a}"),
+            Self::Continuous(a) => write!(f, "{}", Floats(a)),
+        }
+    }
+}
+
+/// Actions for a batch of environments, one per environment.
+///
+/// ```
+/// use gbac_envs::{Action, Actions};
+///
+/// let discrete = Actions::Discrete(vec![0, 2, 1]);
+/// assert_eq!(discrete.len(), 3);
+/// assert_eq!(discrete.get(1), Action::Discrete(2));
+///
+/// let continuous = Actions::Continuous { dim: 2, values: vec![0.1, 0.2, 0.3, 0.4] };
+/// assert_eq!(continuous.get(1), Action::Continuous(&[0.3, 0.4]));
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub enum Actions {
+    /// One discrete action per environment.
+    Discrete(Vec<usize>),
+    /// `dim` components per environment, environment-major.
+    Continuous {
+        /// Components per action.
+        dim: usize,
+        /// `num_envs * dim` values.
+        values: Vec<f32>,
+    },
+}
+
+impl Actions {
+    /// Number of actions (environments).
+    pub fn len(&self) -> usize {
+        match self {
+            Self::Discrete(a) => a.len(),
+            Self::Continuous { dim, values } => values.len().checked_div(*dim).unwrap_or(0),
+        }
+    }
+
+    /// Whether there are no actions.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The action of environment `i`.
+    ///
+    /// # Panics
+    /// If `i >= self.len()`.
+    pub fn get(&self, i: usize) -> Action<'_> {
+        match self {
+            Self::Discrete(a) => Action::Discrete(a[i]),
+            Self::Continuous { dim, values } => Action::Continuous(&values[i * dim..(i + 1) * dim]),
+        }
+    }
+}
+
+/// Formats floats as `[a, b]` with their shortest exact representation.
+struct Floats<'a>(&'a [f32]);
+
+impl fmt::Display for Floats<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("[")?;
+        for (i, v) in self.0.iter().enumerate() {
+            if i > 0 {
+                f.write_str(", ")?;
+            }
+            write!(f, "{v}")?;
+        }
+        f.write_str("]")
+    }
+}

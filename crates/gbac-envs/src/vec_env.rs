@@ -1,0 +1,299 @@
+//! Vectorised stepping: N environments stepped together into one contiguous buffer.
+
+use rayon::prelude::*;
+
+use crate::env::{Env, Info};
+use crate::error::EnvError;
+use crate::space::{ActionSpace, Actions, ObservationSpec};
+
+/// What [`VecEnv::step`] returns: one entry per environment, observations in one
+/// contiguous `[N, C, H, W]` buffer.
+///
+/// Same-step autoreset: when environment `i` ends an episode (`terminated[i] ||
+/// truncated[i]`), `observations` already holds the first frame of its next episode and
+/// [`VecStep::final_observation`] the last frame of the one that ended (what a truncated
+/// episode's value is bootstrapped from).
+#[derive(Debug, Clone, Copy)]
+pub struct VecStep<'a> {
+    /// Frames after the step (after autoreset), `[N, C, H, W]`.
+    pub observations: &'a [u8],
+    /// Rewards, one per environment.
+    pub rewards: &'a [f32],
+    /// Terminal flags.
+    pub terminated: &'a [bool],
+    /// Truncation flags.
+    pub truncated: &'a [bool],
+    /// Infos of the steps (finished-episode statistics among them).
+    pub infos: &'a [Info],
+    final_observations: &'a [u8],
+    has_final: &'a [bool],
+    frame_len: usize,
+}
+
+impl<'a> VecStep<'a> {
+    /// The last frame of the episode environment `i` just ended, if it ended one.
+    pub fn final_observation(&self, i: usize) -> Option<&'a [u8]> {
+        self.has_final[i]
+            .then(|| &self.final_observations[i * self.frame_len..(i + 1) * self.frame_len])
+    }
+
+    /// Whether environment `i` ended an episode on this step.
+    pub fn done(&self, i: usize) -> bool {
+        self.terminated[i] || self.truncated[i]
+    }
+
+    /// Number of environments.
+    pub fn num_envs(&self) -> usize {
+        self.rewards.len()
+    }
+}
+
+/// A batch of environments stepped together.
+///
+/// Environment `i` is seeded with `seed + i` (gymnasium's convention) by
+/// [`VecEnv::reset`]; a run is deterministic given the seed and the actions.
+pub trait VecEnv {
+    /// Number of environments, `N`.
+    fn num_envs(&self) -> usize;
+
+    /// Shape of one environment's observation.
+    fn observation_spec(&self) -> ObservationSpec;
+
+    /// The action space every environment shares.
+    fn action_space(&self) -> &ActionSpace;
+
+    /// Resets every environment, environment `i` with seed `seed + i`, and returns the
+    /// first frames, `[N, C, H, W]`.
+    ///
+    /// # Errors
+    /// The first error of any environment.
+    fn reset(&mut self, seed: u64) -> Result<&[u8], EnvError>;
+
+    /// Steps every environment with its action, resetting those whose episode ends.
+    ///
+    /// # Errors
+    /// [`EnvError::ActionCount`] for a batch of the wrong size, [`EnvError::NotReset`]
+    /// before the first reset, and the first error of any environment; after an error
+    /// the batch must be reset.
+    fn step(&mut self, actions: &Actions) -> Result<VecStep<'_>, EnvError>;
+
+    /// The current frames, `[N, C, H, W]`.
+    fn observations(&self) -> &[u8];
+}
+
+/// Per-environment results of one step, filled in parallel.
+#[derive(Debug, Clone, Copy, Default)]
+struct Slot {
+    reward: f32,
+    terminated: bool,
+    truncated: bool,
+    info: Info,
+    has_final: bool,
+}
+
+/// Steps environment `i` with its action, autoresetting it at the end of an episode.
+fn step_slot<E: Env>(
+    env: &mut E,
+    actions: &Actions,
+    i: usize,
+    obs: &mut [u8],
+    last: &mut [u8],
+    slot: &mut Slot,
+) -> Result<(), EnvError> {
+    let step = env.step(actions.get(i))?;
+    *slot = Slot {
+        reward: step.reward,
+        terminated: step.terminated,
+        truncated: step.truncated,
+        info: step.info,
+        has_final: step.done(),
+    };
+    if step.done() {
+        last.copy_from_slice(step.observation);
+        let reset = env.reset(None)?;
+        obs.copy_from_slice(reset.observation);
+    } else {
+        obs.copy_from_slice(step.observation);
+    }
+    Ok(())
+}
+
+/// A [`VecEnv`] over any [`Env`], stepping the environments in parallel on rayon's thread
+/// pool (a batch of one runs on the calling thread).
+///
+/// ```
+/// use gbac_envs::native::{Catch, CatchConfig};
+/// use gbac_envs::{Actions, ThreadedVecEnv, VecEnv};
+///
+/// # fn main() -> Result<(), gbac_envs::EnvError> {
+/// let envs = (0..4).map(|_| Catch::new(CatchConfig::default())).collect::<Result<_, _>>()?;
+/// let mut envs = ThreadedVecEnv::new(envs)?;
+/// let first = envs.reset(7)?;
+/// assert_eq!(first.len(), 4 * 210 * 160);
+/// let step = envs.step(&Actions::Discrete(vec![0, 1, 2, 1]))?;
+/// assert_eq!(step.rewards.len(), 4);
+/// # Ok(())
+/// # }
+/// ```
+#[derive(Debug)]
+pub struct ThreadedVecEnv<E> {
+    envs: Vec<E>,
+    spec: ObservationSpec,
+    space: ActionSpace,
+    observations: Vec<u8>,
+    final_observations: Vec<u8>,
+    slots: Vec<Slot>,
+    rewards: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    infos: Vec<Info>,
+    has_final: Vec<bool>,
+    is_reset: bool,
+}
+
+impl<E: Env> ThreadedVecEnv<E> {
+    /// Batches `envs`, which must share one observation spec and action space.
+    ///
+    /// # Errors
+    /// [`EnvError::Config`] for an empty batch or environments that differ.
+    pub fn new(envs: Vec<E>) -> Result<Self, EnvError> {
+        let first = envs
+            .first()
+            .ok_or_else(|| EnvError::Config("a vectorised env needs at least one env".into()))?;
+        let spec = first.observation_spec();
+        let space = first.action_space().clone();
+        for (i, env) in envs.iter().enumerate() {
+            if env.observation_spec() != spec || env.action_space() != &space {
+                return Err(EnvError::Config(format!(
+                    "env {i} observes {} with actions {}, env 0 {spec} with {space}: \
+                     batch only identical envs",
+                    env.observation_spec(),
+                    env.action_space()
+                )));
+            }
+        }
+        let n = envs.len();
+        Ok(Self {
+            envs,
+            spec,
+            space,
+            observations: vec![0; n * spec.len()],
+            final_observations: vec![0; n * spec.len()],
+            slots: vec![Slot::default(); n],
+            rewards: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            infos: vec![Info::default(); n],
+            has_final: vec![false; n],
+            is_reset: false,
+        })
+    }
+
+    /// The environments, for inspection.
+    pub fn envs(&self) -> &[E] {
+        &self.envs
+    }
+
+    /// Consumes the batch, giving the environments back.
+    pub fn into_envs(self) -> Vec<E> {
+        self.envs
+    }
+}
+
+impl<E: Env> VecEnv for ThreadedVecEnv<E> {
+    fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    fn observation_spec(&self) -> ObservationSpec {
+        self.spec
+    }
+
+    fn action_space(&self) -> &ActionSpace {
+        &self.space
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<&[u8], EnvError> {
+        self.is_reset = false;
+        let frame_len = self.spec.len();
+        let reset_one = |(i, (env, obs)): (usize, (&mut E, &mut [u8]))| {
+            let reset = env.reset(Some(seed.wrapping_add(i as u64)))?;
+            obs.copy_from_slice(reset.observation);
+            Ok::<_, EnvError>(())
+        };
+        if self.envs.len() == 1 {
+            self.envs
+                .iter_mut()
+                .zip(self.observations.chunks_exact_mut(frame_len))
+                .enumerate()
+                .try_for_each(reset_one)?;
+        } else {
+            self.envs
+                .par_iter_mut()
+                .zip(self.observations.par_chunks_exact_mut(frame_len))
+                .enumerate()
+                .try_for_each(reset_one)?;
+        }
+        self.has_final.fill(false);
+        self.is_reset = true;
+        Ok(&self.observations)
+    }
+
+    fn step(&mut self, actions: &Actions) -> Result<VecStep<'_>, EnvError> {
+        if !self.is_reset {
+            return Err(EnvError::NotReset);
+        }
+        let n = self.envs.len();
+        if actions.len() != n {
+            return Err(EnvError::ActionCount {
+                got: actions.len(),
+                expected: n,
+            });
+        }
+        let frame_len = self.spec.len();
+        self.is_reset = false;
+        if n == 1 {
+            self.envs
+                .iter_mut()
+                .zip(self.observations.chunks_exact_mut(frame_len))
+                .zip(self.final_observations.chunks_exact_mut(frame_len))
+                .zip(self.slots.iter_mut())
+                .enumerate()
+                .try_for_each(|(i, (((env, obs), last), slot))| {
+                    step_slot(env, actions, i, obs, last, slot)
+                })?;
+        } else {
+            self.envs
+                .par_iter_mut()
+                .zip(self.observations.par_chunks_exact_mut(frame_len))
+                .zip(self.final_observations.par_chunks_exact_mut(frame_len))
+                .zip(self.slots.par_iter_mut())
+                .enumerate()
+                .try_for_each(|(i, (((env, obs), last), slot))| {
+                    step_slot(env, actions, i, obs, last, slot)
+                })?;
+        }
+        for (i, slot) in self.slots.iter().enumerate() {
+            self.rewards[i] = slot.reward;
+            self.terminated[i] = slot.terminated;
+            self.truncated[i] = slot.truncated;
+            self.infos[i] = slot.info;
+            self.has_final[i] = slot.has_final;
+        }
+        self.is_reset = true;
+        Ok(VecStep {
+            observations: &self.observations,
+            rewards: &self.rewards,
+            terminated: &self.terminated,
+            truncated: &self.truncated,
+            infos: &self.infos,
+            final_observations: &self.final_observations,
+            has_final: &self.has_final,
+            frame_len,
+        })
+    }
+
+    fn observations(&self) -> &[u8] {
+        &self.observations
+    }
+}

@@ -1,0 +1,195 @@
+//! Vectorised stepping: seeding, autoreset, final observations, determinism, errors.
+
+use gbac_envs::native::{Catch, CatchConfig};
+use gbac_envs::testing::{RecordedAction, ScriptedEnv};
+use gbac_envs::wrappers::EpisodeStatistics;
+use gbac_envs::{Actions, Env, EnvError, ObservationSpec, ThreadedVecEnv, VecEnv};
+
+fn spec() -> ObservationSpec {
+    ObservationSpec::new(1, 3, 4)
+}
+
+fn frame(episode: u64, t: u64) -> Vec<u8> {
+    (0..spec().len())
+        .map(|i| ScriptedEnv::frame_at(episode, t, i))
+        .collect()
+}
+
+fn scripted(n: usize, episode_len: u64) -> ThreadedVecEnv<ScriptedEnv> {
+    ThreadedVecEnv::new(
+        (0..n)
+            .map(|_| ScriptedEnv::new(spec(), episode_len))
+            .collect(),
+    )
+    .unwrap()
+}
+
+#[test]
+fn reset_seeds_env_i_with_seed_plus_i_into_one_buffer() {
+    let mut envs = scripted(3, 10);
+    let obs = envs.reset(100).unwrap().to_vec();
+    assert_eq!(obs, [frame(1, 0), frame(1, 0), frame(1, 0)].concat());
+    let seeds: Vec<_> = envs.envs().iter().map(|e| e.seeds.clone()).collect();
+    assert_eq!(
+        seeds,
+        vec![vec![Some(100)], vec![Some(101)], vec![Some(102)]]
+    );
+}
+
+#[test]
+fn same_step_autoreset_keeps_the_final_observation() {
+    // Episodes of 2 and 3 steps side by side.
+    let envs = vec![ScriptedEnv::new(spec(), 2), ScriptedEnv::new(spec(), 3)];
+    let mut envs = ThreadedVecEnv::new(envs).unwrap();
+    envs.reset(0).unwrap();
+    let actions = Actions::Discrete(vec![1, 2]);
+
+    let step = envs.step(&actions).unwrap();
+    assert_eq!(step.terminated, &[false, false]);
+    assert_eq!(step.final_observation(0), None);
+    assert_eq!(step.observations, &[frame(1, 1), frame(1, 1)].concat()[..]);
+
+    let step = envs.step(&actions).unwrap();
+    assert_eq!(step.terminated, &[true, false]);
+    assert!(step.done(0) && !step.done(1));
+    // Env 0 ended: its final frame is kept, its slot already shows the next episode.
+    assert_eq!(step.final_observation(0), Some(&frame(1, 2)[..]));
+    assert_eq!(step.final_observation(1), None);
+    assert_eq!(step.observations, &[frame(2, 0), frame(1, 2)].concat()[..]);
+
+    let step = envs.step(&actions).unwrap();
+    assert_eq!(step.terminated, &[false, true]);
+    assert_eq!(step.final_observation(0), None, "cleared on the next step");
+    assert_eq!(step.final_observation(1), Some(&frame(1, 3)[..]));
+    assert_eq!(
+        envs.observations(),
+        &[frame(2, 1), frame(2, 0)].concat()[..]
+    );
+    // Autoresets continue each env's stream: no seed.
+    assert_eq!(envs.envs()[0].seeds, vec![Some(0), None]);
+    assert_eq!(envs.envs()[1].actions, vec![RecordedAction::Discrete(2); 3]);
+}
+
+#[test]
+fn truncation_is_reported_apart_from_termination() {
+    use gbac_envs::wrappers::TimeLimit;
+    let envs = vec![TimeLimit::new(ScriptedEnv::new(spec(), 100), 2).unwrap()];
+    let mut envs = ThreadedVecEnv::new(envs).unwrap();
+    envs.reset(0).unwrap();
+    envs.step(&Actions::Discrete(vec![0])).unwrap();
+    let step = envs.step(&Actions::Discrete(vec![0])).unwrap();
+    assert_eq!((step.terminated[0], step.truncated[0]), (false, true));
+    assert_eq!(step.final_observation(0), Some(&frame(1, 2)[..]));
+    assert_eq!(step.observations, &frame(2, 0)[..]);
+}
+
+#[test]
+fn episode_statistics_arrive_in_the_infos() {
+    let envs = (0..2)
+        .map(|i| EpisodeStatistics::new(ScriptedEnv::new(spec(), 2 + i)))
+        .collect();
+    let mut envs = ThreadedVecEnv::new(envs).unwrap();
+    envs.reset(0).unwrap();
+    let mut seen = Vec::new();
+    for t in 1..=6 {
+        let step = envs.step(&Actions::Discrete(vec![0, 0])).unwrap();
+        for (i, info) in step.infos.iter().enumerate() {
+            if let Some(e) = info.episode {
+                seen.push((t, i, e.length));
+            }
+        }
+    }
+    assert_eq!(
+        seen,
+        vec![(2, 0, 2), (3, 1, 3), (4, 0, 2), (6, 0, 2), (6, 1, 3)]
+    );
+}
+
+/// Frames, rewards and flags of a whole run of `n` Catch games with scripted actions.
+fn catch_run(n: usize, seed: u64) -> Vec<u8> {
+    let config = CatchConfig {
+        distractors: 2,
+        num_balls: 2,
+        ..CatchConfig::default()
+    };
+    let envs = (0..n).map(|_| Catch::new(config).unwrap()).collect();
+    let mut envs = ThreadedVecEnv::new(envs).unwrap();
+    let mut trace = envs.reset(seed).unwrap().to_vec();
+    for t in 0..300usize {
+        let actions = Actions::Discrete((0..n).map(|i| (t * 7 + i) % 3).collect());
+        let step = envs.step(&actions).unwrap();
+        trace.extend_from_slice(step.observations);
+        for i in 0..n {
+            trace.extend_from_slice(&step.rewards[i].to_le_bytes());
+            trace.push(u8::from(step.terminated[i]));
+        }
+    }
+    trace
+}
+
+#[test]
+fn a_run_is_deterministic_given_the_seed_with_more_envs_than_cores() {
+    let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+    let n = 2 * cores + 1;
+    let a = catch_run(n, 42);
+    assert_eq!(a, catch_run(n, 42));
+    assert_ne!(a, catch_run(n, 43));
+}
+
+#[test]
+fn one_env_behaves_like_the_env_itself() {
+    let mut batch = ThreadedVecEnv::new(vec![Catch::new(CatchConfig::default()).unwrap()]).unwrap();
+    let mut alone = Catch::new(CatchConfig::default()).unwrap();
+    assert_eq!(
+        batch.reset(9).unwrap(),
+        alone.reset(Some(9)).unwrap().observation
+    );
+    for t in 0..700usize {
+        let a = t % 3;
+        let step = batch.step(&Actions::Discrete(vec![a])).unwrap();
+        let (obs, reward, done) = (step.observations.to_vec(), step.rewards[0], step.done(0));
+        let single = alone.step(gbac_envs::Action::Discrete(a)).unwrap();
+        assert_eq!(reward, single.reward);
+        if done {
+            assert_eq!(step.final_observation(0).unwrap(), single.observation);
+            assert_eq!(obs, alone.reset(None).unwrap().observation);
+        } else {
+            assert_eq!(obs, single.observation);
+        }
+    }
+}
+
+#[test]
+fn errors_name_what_is_wrong() {
+    let mut envs = scripted(2, 5);
+    assert_eq!(
+        envs.step(&Actions::Discrete(vec![0, 0])).unwrap_err(),
+        EnvError::NotReset
+    );
+    envs.reset(0).unwrap();
+    let err = envs.step(&Actions::Discrete(vec![0])).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "got 1 actions for 2 environments: give one action per environment"
+    );
+    let err = envs.step(&Actions::Discrete(vec![0, 9])).unwrap_err();
+    assert!(matches!(err, EnvError::InvalidAction { .. }), "{err}");
+    // After an error the batch must be reset.
+    assert_eq!(
+        envs.step(&Actions::Discrete(vec![0, 0])).unwrap_err(),
+        EnvError::NotReset
+    );
+
+    let empty: Vec<ScriptedEnv> = Vec::new();
+    assert!(ThreadedVecEnv::new(empty).is_err());
+    let mixed = vec![
+        ScriptedEnv::new(spec(), 5),
+        ScriptedEnv::new(ObservationSpec::new(1, 4, 4), 5),
+    ];
+    let err = ThreadedVecEnv::new(mixed).unwrap_err();
+    assert!(
+        err.to_string().contains("batch only identical envs"),
+        "{err}"
+    );
+    let _ = ScriptedEnv::new(spec(), 1).observation_spec();
+}
