@@ -10,7 +10,7 @@ use std::hint::black_box;
 use criterion::{Criterion, Throughput};
 use gbac::envs::native::{Catch, CatchConfig, Pursuit, PursuitConfig};
 use gbac::envs::wrappers::{ClipReward, EpisodeStatistics, MaxAndSkip};
-use gbac::envs::{Action, Actions, Env, ThreadedVecEnv, VecEnv};
+use gbac::envs::{Action, Actions, Env, Parallelism, ThreadedVecEnv, VecEnv};
 use support::{cell, rate, ratio, timed};
 
 const NUM_ENVS: usize = 8;
@@ -74,39 +74,56 @@ fn bench_single(c: &mut Criterion) {
     group.finish();
 }
 
+/// A Catch game behind the paper's frame-skip stack.
+fn catch_stack() -> impl Env {
+    let catch = Catch::new(CatchConfig::default()).unwrap();
+    ClipReward::new(MaxAndSkip::new(EpisodeStatistics::new(catch), 4).unwrap())
+}
+
+const VEC_CASES: [(&str, Parallelism); 3] = [
+    ("auto", Parallelism::Auto),
+    ("always parallel", Parallelism::Always),
+    ("never parallel", Parallelism::Never),
+];
+
 fn bench_vec(c: &mut Criterion) {
     let mut group = c.benchmark_group("envs/vec");
     group.throughput(Throughput::Elements(NUM_ENVS as u64));
-    let one_thread = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .unwrap();
-    for (name, pool) in [("1 thread", Some(&one_thread)), ("rayon", None)] {
-        let envs = (0..NUM_ENVS)
-            .map(|_| Catch::new(CatchConfig::default()).unwrap())
-            .collect();
-        let mut envs = ThreadedVecEnv::new(envs).unwrap();
-        envs.reset(0).unwrap();
-        let mut t = 0usize;
-        let key = format!("vec {name}");
-        group.bench_function(format!("{NUM_ENVS} x catch 210x160, {name}"), |b| {
-            b.iter_custom(|iters| {
-                let mut run = || {
+    for (name, parallelism) in VEC_CASES {
+        for stacked in [false, true] {
+            let envs: Vec<Box<dyn Env>> = (0..NUM_ENVS)
+                .map(|_| -> Box<dyn Env> {
+                    if stacked {
+                        Box::new(catch_stack())
+                    } else {
+                        Box::new(Catch::new(CatchConfig::default()).unwrap())
+                    }
+                })
+                .collect();
+            let mut envs = ThreadedVecEnv::new(envs)
+                .unwrap()
+                .with_parallelism(parallelism);
+            envs.reset(0).unwrap();
+            let mut t = 0usize;
+            let key = vec_key(name, stacked);
+            group.bench_function(&key, |b| {
+                b.iter_custom(|iters| {
                     timed(&key, iters, || {
                         t += 1;
                         let actions =
                             Actions::Discrete((0..NUM_ENVS).map(|i| (t + i) % 3).collect());
                         black_box(envs.step(&actions).unwrap().rewards);
                     })
-                };
-                match pool {
-                    Some(pool) => pool.install(run),
-                    None => run(),
-                }
-            })
-        });
+                })
+            });
+        }
     }
     group.finish();
+}
+
+fn vec_key(name: &str, stacked: bool) -> String {
+    let env = if stacked { "catch stack" } else { "catch" };
+    format!("{NUM_ENVS} x {env}, {name}")
 }
 
 fn print_table() {
@@ -127,16 +144,25 @@ fn print_table() {
     ] {
         println!("| {label} | {} |", cell(rate(key, 1)));
     }
-    let [one, all] = ["vec 1 thread", "vec rayon"].map(|k| rate(k, NUM_ENVS));
-    println!(
-        "| {NUM_ENVS} x catch, ThreadedVecEnv, 1 thread | {} |",
-        cell(one)
-    );
-    println!(
-        "| {NUM_ENVS} x catch, ThreadedVecEnv, {threads} threads | {} ({} of 1 thread) |",
-        cell(all),
-        ratio(all, one)
-    );
+    println!("\n{NUM_ENVS} envs in a ThreadedVecEnv, env steps/s ({threads} threads)");
+    println!("| envs | auto | always parallel | never parallel | always / never |");
+    println!("|---|---:|---:|---:|---:|");
+    for stacked in [false, true] {
+        let [auto, always, never] =
+            VEC_CASES.map(|(name, _)| rate(&vec_key(name, stacked), NUM_ENVS));
+        let env = if stacked {
+            "catch + stack (agent steps)"
+        } else {
+            "catch"
+        };
+        println!(
+            "| {env} | {} | {} | {} | {} |",
+            cell(auto),
+            cell(always),
+            cell(never),
+            ratio(always, never)
+        );
+    }
 }
 
 fn main() {

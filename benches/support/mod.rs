@@ -1,14 +1,13 @@
 //! What the benches share: criterion timings kept for a summary table printed at the end,
 //! so that ratios between implementations come out of one run.
 
-use std::cell::RefCell;
 use std::collections::BTreeMap;
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-thread_local! {
-    /// Per-iteration seconds of every timed call, by key.
-    static TIMINGS: RefCell<BTreeMap<String, Vec<f64>>> = RefCell::default();
-}
+/// Per-iteration seconds of every timed call, by key (global: a routine may run on a
+/// thread pool's thread).
+static TIMINGS: Mutex<BTreeMap<String, Vec<f64>>> = Mutex::new(BTreeMap::new());
 
 /// Runs `routine` `iters` times, as criterion's `iter_custom` asks, and keeps the
 /// per-iteration time under `key`.
@@ -18,24 +17,21 @@ pub fn timed(key: &str, iters: u64, mut routine: impl FnMut()) -> Duration {
         routine();
     }
     let elapsed = start.elapsed();
-    TIMINGS.with(|t| {
-        t.borrow_mut()
-            .entry(key.to_string())
-            .or_default()
-            .push(elapsed.as_secs_f64() / iters as f64)
-    });
+    TIMINGS
+        .lock()
+        .expect("timings lock")
+        .entry(key.to_string())
+        .or_default()
+        .push(elapsed.as_secs_f64() / iters as f64);
     elapsed
 }
 
 /// `elements` per second for `key`, from the median of its per-iteration times; `None` if
 /// `key` did not run (filtered out).
 pub fn rate(key: &str, elements: usize) -> Option<f64> {
-    TIMINGS.with(|t| {
-        let t = t.borrow();
-        let mut times = t.get(key)?.clone();
-        times.sort_by(f64::total_cmp);
-        Some(elements as f64 / times[times.len() / 2])
-    })
+    let mut times = TIMINGS.lock().expect("timings lock").get(key)?.clone();
+    times.sort_by(f64::total_cmp);
+    Some(elements as f64 / times[times.len() / 2])
 }
 
 /// A rate for a table cell.

@@ -42,4 +42,4 @@ pub mod wrappers;
 pub use env::{Env, EpisodeStats, Info, Reset, Step};
 pub use error::EnvError;
 pub use space::{Action, ActionSpace, Actions, ObservationSpec};
-pub use vec_env::{ThreadedVecEnv, VecEnv, VecStep};
+pub use vec_env::{Parallelism, ThreadedVecEnv, VecEnv, VecStep};

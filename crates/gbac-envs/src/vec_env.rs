@@ -1,5 +1,7 @@
 //! Vectorised stepping: N environments stepped together into one contiguous buffer.
 
+use std::time::{Duration, Instant};
+
 use rayon::prelude::*;
 
 use crate::env::{Env, Info};
@@ -89,7 +91,29 @@ struct Slot {
     truncated: bool,
     info: Info,
     has_final: bool,
+    /// Time the env took, autoreset included.
+    work: Duration,
 }
+
+/// When [`ThreadedVecEnv`] spreads a step over rayon's threads.
+///
+/// Waking another core costs tens of microseconds here, more than a native task's whole
+/// step (about 0.2 us for [`Catch`](crate::native::Catch)), so stepping in parallel only
+/// pays for environments that do real work per step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Parallelism {
+    /// In parallel when the previous step's environments took at least 200 us together,
+    /// measured as the batch runs; on the calling thread otherwise. The default.
+    #[default]
+    Auto,
+    /// Always on rayon's thread pool (for a batch of more than one).
+    Always,
+    /// Always on the calling thread.
+    Never,
+}
+
+/// The total environment time above which [`Parallelism::Auto`] steps in parallel.
+const PARALLEL_MIN_WORK: Duration = Duration::from_micros(200);
 
 /// Steps environment `i` with its action, autoresetting it at the end of an episode.
 fn step_slot<E: Env>(
@@ -100,6 +124,7 @@ fn step_slot<E: Env>(
     last: &mut [u8],
     slot: &mut Slot,
 ) -> Result<(), EnvError> {
+    let start = Instant::now();
     let step = env.step(actions.get(i))?;
     *slot = Slot {
         reward: step.reward,
@@ -107,6 +132,7 @@ fn step_slot<E: Env>(
         truncated: step.truncated,
         info: step.info,
         has_final: step.done(),
+        work: Duration::ZERO,
     };
     if step.done() {
         last.copy_from_slice(step.observation);
@@ -115,11 +141,12 @@ fn step_slot<E: Env>(
     } else {
         obs.copy_from_slice(step.observation);
     }
+    slot.work = start.elapsed();
     Ok(())
 }
 
 /// A [`VecEnv`] over any [`Env`], stepping the environments in parallel on rayon's thread
-/// pool (a batch of one runs on the calling thread).
+/// pool when that pays (see [`Parallelism`]). Results do not depend on the threads.
 ///
 /// ```
 /// use gbac_envs::native::{Catch, CatchConfig};
@@ -149,6 +176,9 @@ pub struct ThreadedVecEnv<E> {
     infos: Vec<Info>,
     has_final: Vec<bool>,
     is_reset: bool,
+    parallelism: Parallelism,
+    /// Environment time of the last step, summed over the batch.
+    last_work: Duration,
 }
 
 impl<E: Env> ThreadedVecEnv<E> {
@@ -186,7 +216,25 @@ impl<E: Env> ThreadedVecEnv<E> {
             infos: vec![Info::default(); n],
             has_final: vec![false; n],
             is_reset: false,
+            parallelism: Parallelism::Auto,
+            last_work: Duration::ZERO,
         })
+    }
+
+    /// The same batch with another [`Parallelism`]; results are identical either way.
+    pub fn with_parallelism(mut self, parallelism: Parallelism) -> Self {
+        self.parallelism = parallelism;
+        self
+    }
+
+    /// Whether the next step runs on rayon's thread pool.
+    pub fn steps_in_parallel(&self) -> bool {
+        self.envs.len() > 1
+            && match self.parallelism {
+                Parallelism::Auto => self.last_work >= PARALLEL_MIN_WORK,
+                Parallelism::Always => true,
+                Parallelism::Never => false,
+            }
     }
 
     /// The environments, for inspection.
@@ -221,7 +269,7 @@ impl<E: Env> VecEnv for ThreadedVecEnv<E> {
             obs.copy_from_slice(reset.observation);
             Ok::<_, EnvError>(())
         };
-        if self.envs.len() == 1 {
+        if !self.steps_in_parallel() {
             self.envs
                 .iter_mut()
                 .zip(self.observations.chunks_exact_mut(frame_len))
@@ -252,7 +300,7 @@ impl<E: Env> VecEnv for ThreadedVecEnv<E> {
         }
         let frame_len = self.spec.len();
         self.is_reset = false;
-        if n == 1 {
+        if !self.steps_in_parallel() {
             self.envs
                 .iter_mut()
                 .zip(self.observations.chunks_exact_mut(frame_len))
@@ -273,7 +321,9 @@ impl<E: Env> VecEnv for ThreadedVecEnv<E> {
                     step_slot(env, actions, i, obs, last, slot)
                 })?;
         }
+        self.last_work = Duration::ZERO;
         for (i, slot) in self.slots.iter().enumerate() {
+            self.last_work += slot.work;
             self.rewards[i] = slot.reward;
             self.terminated[i] = slot.terminated;
             self.truncated[i] = slot.truncated;

@@ -3,7 +3,7 @@
 use gbac_envs::native::{Catch, CatchConfig};
 use gbac_envs::testing::{RecordedAction, ScriptedEnv};
 use gbac_envs::wrappers::EpisodeStatistics;
-use gbac_envs::{Actions, Env, EnvError, ObservationSpec, ThreadedVecEnv, VecEnv};
+use gbac_envs::{Actions, Env, EnvError, ObservationSpec, Parallelism, ThreadedVecEnv, VecEnv};
 
 fn spec() -> ObservationSpec {
     ObservationSpec::new(1, 3, 4)
@@ -106,14 +106,16 @@ fn episode_statistics_arrive_in_the_infos() {
 }
 
 /// Frames, rewards and flags of a whole run of `n` Catch games with scripted actions.
-fn catch_run(n: usize, seed: u64) -> Vec<u8> {
+fn catch_run(n: usize, seed: u64, parallelism: Parallelism) -> Vec<u8> {
     let config = CatchConfig {
         distractors: 2,
         num_balls: 2,
         ..CatchConfig::default()
     };
     let envs = (0..n).map(|_| Catch::new(config).unwrap()).collect();
-    let mut envs = ThreadedVecEnv::new(envs).unwrap();
+    let mut envs = ThreadedVecEnv::new(envs)
+        .unwrap()
+        .with_parallelism(parallelism);
     let mut trace = envs.reset(seed).unwrap().to_vec();
     for t in 0..300usize {
         let actions = Actions::Discrete((0..n).map(|i| (t * 7 + i) % 3).collect());
@@ -131,9 +133,11 @@ fn catch_run(n: usize, seed: u64) -> Vec<u8> {
 fn a_run_is_deterministic_given_the_seed_with_more_envs_than_cores() {
     let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
     let n = 2 * cores + 1;
-    let a = catch_run(n, 42);
-    assert_eq!(a, catch_run(n, 42));
-    assert_ne!(a, catch_run(n, 43));
+    let a = catch_run(n, 42, Parallelism::Always);
+    assert_eq!(a, catch_run(n, 42, Parallelism::Always));
+    assert_eq!(a, catch_run(n, 42, Parallelism::Never));
+    assert_eq!(a, catch_run(n, 42, Parallelism::Auto));
+    assert_ne!(a, catch_run(n, 43, Parallelism::Always));
 }
 
 #[test]
@@ -192,4 +196,26 @@ fn errors_name_what_is_wrong() {
         "{err}"
     );
     let _ = ScriptedEnv::new(spec(), 1).observation_spec();
+}
+
+#[test]
+fn auto_parallelism_keeps_cheap_batches_on_the_calling_thread() {
+    let envs = (0..4)
+        .map(|_| Catch::new(CatchConfig::default()).unwrap())
+        .collect();
+    let mut envs = ThreadedVecEnv::new(envs).unwrap();
+    envs.reset(0).unwrap();
+    for t in 0..10 {
+        envs.step(&Actions::Discrete(vec![t % 3; 4])).unwrap();
+    }
+    // Four Catch steps take about a microsecond, far below what waking a thread costs.
+    assert!(!envs.steps_in_parallel());
+    let envs = envs.with_parallelism(Parallelism::Always);
+    assert!(envs.steps_in_parallel());
+    let single = ThreadedVecEnv::new(vec![Catch::new(CatchConfig::default()).unwrap()]).unwrap();
+    assert!(
+        !single
+            .with_parallelism(Parallelism::Always)
+            .steps_in_parallel()
+    );
 }
