@@ -11,6 +11,8 @@
 //!
 //! - [`envs`]: environments, vectorised stepping, wrappers, native tasks ([`gbac_envs`]).
 //! - [`glimpse`]: the retina, from frames to glimpses ([`gbac_glimpse`]).
+//! - [`networks`]: GBAC and its baselines as burn modules, with their distributions
+//!   ([`gbac_networks`]).
 //! - [`device`]: the default compute device (burn-flex on the CPU).
 //!
 //! ```
@@ -29,6 +31,9 @@ pub use gbac_envs as envs;
 
 /// The retina: multi-resolution glimpses of frames (re-export of [`gbac_glimpse`]).
 pub use gbac_glimpse as glimpse;
+
+/// GBAC, PPO, PPO+LSTM and PPO Random as burn modules (re-export of [`gbac_networks`]).
+pub use gbac_networks as networks;
 
 /// burn, at the version gbac is built with, so users name the same types.
 pub use burn;

@@ -1,0 +1,364 @@
+//! The one interface the trainer drives every model through: GBAC, PPO, PPO+LSTM and PPO
+//! Random.
+//!
+//! Two paths, kept numerically identical:
+//! - [`Agent::act`], the **rollout step**: a batch of envs, one timestep, no autodiff (call it
+//!   on `model.valid()`); it samples on the host from the caller's RNG and returns plain
+//!   vectors ready for rollout storage.
+//! - [`Agent::evaluate`], the **sequence evaluation** for training: a minibatch of whole env
+//!   sequences replayed from their initial recurrent states with per-step done masks, given
+//!   the stored actions and locations; it returns tensors the PPO loss differentiates.
+//!
+//! Done semantics (CleanRL's, spec §5): `dones[i]` says that frame `i` *starts* a new episode.
+//! Before such a frame is processed, the recurrent state is multiplied by `1 - done` and the
+//! glimpse location is reset to the centre `[0, 0]`, in both paths.
+
+use burn::module::{Module, ModuleVisitor, Param, ParamId};
+use burn::tensor::{Device, Tensor, TensorData};
+use gbac_glimpse::FrameShape;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::NetworkError;
+use crate::lstm::LstmState;
+use crate::summary::ModelSummary;
+
+/// A batch of frames as the envs produced them, `[N, C, H, W]` (or `[T, B, C, H, W]`).
+///
+/// `u8` frames are scaled by 1/255 on their way in; `f32` frames (CarRacing's normalised
+/// observations, spec §6) are taken as they are.
+#[derive(Debug, Clone, Copy)]
+pub enum Frames<'a> {
+    /// Raw pixels.
+    U8(&'a [u8]),
+    /// Already-normalised values.
+    F32(&'a [f32]),
+}
+
+impl Frames<'_> {
+    /// Number of values.
+    pub fn len(&self) -> usize {
+        match self {
+            Self::U8(f) => f.len(),
+            Self::F32(f) => f.len(),
+        }
+    }
+
+    /// Whether there are no values.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Check that these are `envs` frames of `shape`.
+    pub fn check(&self, envs: usize, shape: FrameShape) -> Result<(), NetworkError> {
+        let frame = shape.len();
+        if self.len() != envs * frame {
+            return Err(NetworkError::FrameLength {
+                expected: envs * frame,
+                got: self.len(),
+                envs,
+                frame,
+                shape: format!("{}x{}x{}", shape.channels, shape.height, shape.width),
+            });
+        }
+        Ok(())
+    }
+
+    /// The frames as a `[N, C, H, W]` float tensor (u8 scaled by 1/255).
+    pub fn to_tensor(&self, envs: usize, shape: FrameShape, device: &Device) -> Tensor<4> {
+        let dims = [envs, shape.channels, shape.height, shape.width];
+        let values: Vec<f32> = match self {
+            Self::U8(f) => f.iter().map(|&p| f32::from(p) * (1.0 / 255.0)).collect(),
+            Self::F32(f) => f.to_vec(),
+        };
+        Tensor::from_data(TensorData::new(values, dims), device)
+    }
+}
+
+/// The action space a model's actor covers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ActionSpec {
+    /// `n` discrete actions (categorical actor).
+    Discrete(usize),
+    /// A `dims`-dimensional continuous action (Gaussian actor, state-independent log-std).
+    Continuous(usize),
+}
+
+impl ActionSpec {
+    /// Outputs of the actor's linear head: `n` logits or `dims` means.
+    pub fn head_outputs(self) -> usize {
+        match self {
+            Self::Discrete(n) | Self::Continuous(n) => n,
+        }
+    }
+}
+
+/// Actions chosen for a batch of envs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Actions {
+    /// One index per env.
+    Discrete(Vec<u32>),
+    /// `dims` values per env, env-major (unclipped: clip to the env's bounds before stepping).
+    Continuous {
+        /// The values, `[N, dims]` row-major.
+        values: Vec<f32>,
+        /// Dimensions per action.
+        dims: usize,
+    },
+}
+
+impl Actions {
+    /// Number of envs covered.
+    pub fn len(&self) -> usize {
+        match self {
+            Self::Discrete(a) => a.len(),
+            Self::Continuous { values, dims } => values.len() / (*dims).max(1),
+        }
+    }
+
+    /// Whether no env is covered.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Borrow as [`ActionsRef`].
+    pub fn as_ref(&self) -> ActionsRef<'_> {
+        match self {
+            Self::Discrete(a) => ActionsRef::Discrete(a),
+            Self::Continuous { values, .. } => ActionsRef::Continuous(values),
+        }
+    }
+}
+
+/// Borrowed stored actions, `[T * B]` indices or `[T * B, dims]` values, time-major.
+#[derive(Debug, Clone, Copy)]
+pub enum ActionsRef<'a> {
+    /// Indices.
+    Discrete(&'a [u32]),
+    /// Values, row-major.
+    Continuous(&'a [f32]),
+}
+
+/// Sample from the policies, or take their most likely outputs (evaluation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ActMode {
+    /// Sample actions and locations (training, the paper's test protocol).
+    #[default]
+    Sample,
+    /// Argmax action / Gaussian mean, truncated-normal mode for locations.
+    Greedy,
+}
+
+/// A model's recurrent state over a batch of envs: its LSTM states and the location each env
+/// will glimpse next (empty for models without them).
+#[derive(Debug, Clone, Default)]
+pub struct RecurrentState {
+    /// One state per LSTM, each `[N, H]` (GBAC: action then location network).
+    pub lstm: Vec<LstmState>,
+    /// Per env, the location its next frame is glimpsed at (GBAC's `l_{t-1}`).
+    pub location: Vec<[f32; 2]>,
+}
+
+impl RecurrentState {
+    /// The state of the envs `indices` (a minibatch), in that order.
+    pub fn select(&self, indices: &[usize]) -> Self {
+        Self {
+            lstm: self.lstm.iter().map(|s| s.select(indices)).collect(),
+            location: if self.location.is_empty() {
+                Vec::new()
+            } else {
+                indices.iter().map(|&i| self.location[i]).collect()
+            },
+        }
+    }
+
+    /// The state without autodiff history.
+    pub fn detach(self) -> Self {
+        Self {
+            lstm: self.lstm.into_iter().map(LstmState::detach).collect(),
+            location: self.location,
+        }
+    }
+}
+
+/// What one rollout step returns, one entry per env.
+#[derive(Debug, Clone)]
+pub struct Act {
+    /// Chosen actions.
+    pub actions: Actions,
+    /// Their log-probabilities.
+    pub action_log_probs: Vec<f32>,
+    /// Critic values of the frames.
+    pub values: Vec<f32>,
+    /// Where each frame was glimpsed (after the done reset); `None` without a retina.
+    pub glimpse_locations: Option<Vec<[f32; 2]>>,
+    /// Chosen next locations `l_t`; `None` without a location policy.
+    pub locations: Option<Vec<[f32; 2]>>,
+    /// Their log-probabilities, summed over the two coordinates.
+    pub location_log_probs: Option<Vec<f32>>,
+    /// The state after this step.
+    pub state: RecurrentState,
+}
+
+/// A minibatch of whole env sequences for [`Agent::evaluate`]; every per-step input is
+/// time-major, `[T, B, ..]`, index `t * B + b`.
+#[derive(Debug, Clone, Copy)]
+pub struct SequenceBatch<'a> {
+    /// Frames `[T, B, C, H, W]`.
+    pub frames: Frames<'a>,
+    /// Timesteps `T`.
+    pub num_steps: usize,
+    /// Envs `B`.
+    pub num_envs: usize,
+    /// `[T, B]`: frame starts a new episode.
+    pub dones: &'a [bool],
+    /// The stored actions.
+    pub actions: ActionsRef<'a>,
+    /// `[T, B]`: where each frame was glimpsed (models with a retina).
+    pub glimpse_locations: Option<&'a [[f32; 2]]>,
+    /// `[T, B]`: the chosen next locations (models with a location policy).
+    pub locations: Option<&'a [[f32; 2]]>,
+    /// The state of these `B` envs at the rollout's start.
+    pub initial_state: &'a RecurrentState,
+}
+
+impl SequenceBatch<'_> {
+    /// Samples in the batch, `T * B`.
+    pub fn len(&self) -> usize {
+        self.num_steps * self.num_envs
+    }
+
+    /// Whether the batch is empty.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// `1 - done` masks `[B, 1]` per step, `None` at steps where no env is done.
+    pub fn keep_masks(&self, device: &Device) -> Vec<Option<Tensor<2>>> {
+        keep_masks(self.dones, self.num_steps, self.num_envs, device)
+    }
+}
+
+/// `1 - done` masks `[B, 1]` for each of `steps` rows of `dones` (`None` where all are 0).
+pub fn keep_masks(
+    dones: &[bool],
+    steps: usize,
+    envs: usize,
+    device: &Device,
+) -> Vec<Option<Tensor<2>>> {
+    (0..steps)
+        .map(|t| keep_mask(&dones[t * envs..(t + 1) * envs], device))
+        .collect()
+}
+
+/// `1 - done` as a `[B, 1]` tensor, or `None` when no env is done.
+pub fn keep_mask(dones: &[bool], device: &Device) -> Option<Tensor<2>> {
+    if !dones.iter().any(|&d| d) {
+        return None;
+    }
+    let keep: Vec<f32> = dones.iter().map(|&d| if d { 0.0 } else { 1.0 }).collect();
+    Some(Tensor::from_data(
+        TensorData::new(keep, [dones.len(), 1]),
+        device,
+    ))
+}
+
+/// What [`Agent::evaluate`] returns, each `[T * B]` time-major, differentiable.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    /// Log-probabilities of the stored actions.
+    pub action_log_probs: Tensor<1>,
+    /// Entropies of the action policy.
+    pub action_entropy: Tensor<1>,
+    /// Critic values.
+    pub values: Tensor<1>,
+    /// Log-probabilities of the stored locations (summed over coordinates).
+    pub location_log_probs: Option<Tensor<1>>,
+    /// Entropies of the location policy (summed over coordinates).
+    pub location_entropy: Option<Tensor<1>>,
+}
+
+/// A model the PPO trainer can drive (see the [module docs](self)).
+pub trait Agent: Module + Sized {
+    /// The frames this model reads, `[C, H, W]`.
+    fn frame_shape(&self) -> FrameShape;
+
+    /// Its action space.
+    fn action_spec(&self) -> ActionSpec;
+
+    /// Whether it learns where to look (GBAC).
+    fn has_location_policy(&self) -> bool {
+        false
+    }
+
+    /// Whether it reads glimpses, and so stores glimpse locations.
+    fn has_retina(&self) -> bool {
+        false
+    }
+
+    /// The state at the start of training, for `num_envs` envs.
+    fn initial_state(&self, num_envs: usize) -> RecurrentState;
+
+    /// One rollout step (see the [module docs](self)); call on a model without autodiff.
+    fn act<R: Rng + ?Sized>(
+        &self,
+        frames: Frames<'_>,
+        dones: &[bool],
+        state: &RecurrentState,
+        mode: ActMode,
+        rng: &mut R,
+    ) -> Result<Act, NetworkError>;
+
+    /// Critic values of one step's frames from `state` (GAE's bootstrap values).
+    fn value(
+        &self,
+        frames: Frames<'_>,
+        dones: &[bool],
+        state: &RecurrentState,
+    ) -> Result<Vec<f32>, NetworkError>;
+
+    /// Replay stored sequences for the PPO loss.
+    fn evaluate(&self, batch: &SequenceBatch<'_>) -> Result<Evaluation, NetworkError>;
+
+    /// The layer table: names, output shapes, parameter counts.
+    fn summary(&self) -> ModelSummary;
+
+    /// The parameters trained at the location learning rate (spec §5); empty by default.
+    fn location_param_ids(&self) -> Vec<ParamId> {
+        Vec::new()
+    }
+}
+
+/// The ids of every float parameter of `module`.
+pub fn param_ids<M: Module>(module: &M) -> Vec<ParamId> {
+    struct Ids(Vec<ParamId>);
+    impl ModuleVisitor for Ids {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            self.0.push(param.id);
+        }
+    }
+    let mut ids = Ids(Vec::new());
+    module.visit(&mut ids);
+    ids.0
+}
+
+/// Check a per-env or per-step input's length.
+pub(crate) fn check_len(
+    what: &'static str,
+    got: usize,
+    expected: usize,
+) -> Result<(), NetworkError> {
+    if got != expected {
+        return Err(NetworkError::Length {
+            what,
+            expected,
+            got,
+        });
+    }
+    Ok(())
+}
+
+/// The device a module's parameters live on.
+pub(crate) fn device_of(linear: &burn::nn::Linear) -> Device {
+    linear.weight.val().device()
+}

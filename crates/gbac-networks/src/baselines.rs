@@ -1,0 +1,661 @@
+//! The paper's baselines (spec §4), trained by the same PPO through the same [`Agent`]
+//! interface: PPO (CNN on 4 stacked frames), PPO+LSTM (CNN on one frame, LSTM 512 -> 128) and
+//! PPO Random (GBAC's glimpse network and an LSTM on glimpses at uniformly random locations,
+//! no location policy).
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, TensorData};
+use gbac_glimpse::{FrameShape, Retina, RetinaConfig};
+use rand::{Rng, RngExt};
+
+use crate::NetworkError;
+use crate::agent::{
+    Act, ActMode, ActionSpec, Agent, Evaluation, Frames, RecurrentState, SequenceBatch, check_len,
+    device_of, keep_mask,
+};
+use crate::cnn::{Cnn, CnnConfig, frame_conv_layout, glimpse_conv_layout};
+use crate::heads::{ActorCritic, read_rows};
+use crate::lstm::{FusedLstm, LstmConfig, LstmState};
+use crate::summary::ModelSummary;
+
+/// An LSTM with actor and critic heads on its hidden state: the recurrent core PPO+LSTM and
+/// PPO Random share.
+#[derive(Module, Debug)]
+pub struct RecurrentCore {
+    /// The LSTM.
+    pub lstm: FusedLstm,
+    /// Actor and critic.
+    pub heads: ActorCritic,
+}
+
+impl RecurrentCore {
+    fn new<R: Rng + ?Sized>(
+        d_in: usize,
+        hidden: usize,
+        actions: ActionSpec,
+        rng: &mut R,
+        device: &Device,
+    ) -> Self {
+        Self {
+            lstm: LstmConfig::new(d_in, hidden).init_with_rng(rng, device),
+            heads: ActorCritic::new(hidden, actions, rng, device),
+        }
+    }
+
+    fn initial_state(&self, n: usize) -> RecurrentState {
+        RecurrentState {
+            lstm: vec![LstmState::zeros(
+                n,
+                self.lstm.d_hidden(),
+                &device_of(&self.heads.critic),
+            )],
+            location: Vec::new(),
+        }
+    }
+
+    /// One step on features `[N, d]`: head columns and the new state.
+    fn step(
+        &self,
+        features: Tensor<2>,
+        dones: &[bool],
+        state: &RecurrentState,
+    ) -> Result<(Tensor<2>, LstmState), NetworkError> {
+        check_len("state.lstm", state.lstm.len(), 1)?;
+        let keep = keep_mask(dones, &device_of(&self.heads.critic));
+        let s = self.lstm.step(features, state.lstm[0].clone(), keep);
+        Ok((self.heads.rollout_columns(s.h.clone()), s))
+    }
+
+    fn act<R: Rng + ?Sized>(
+        &self,
+        features: Tensor<2>,
+        dones: &[bool],
+        state: &RecurrentState,
+        mode: ActMode,
+        rng: &mut R,
+        glimpse_locations: Option<Vec<[f32; 2]>>,
+    ) -> Result<Act, NetworkError> {
+        let (columns, s) = self.step(features, dones, state)?;
+        let rows = read_rows(columns, self.heads.log_std_host());
+        let (actions, action_log_probs, values) = self.heads.choose(&rows, dones.len(), mode, rng);
+        Ok(Act {
+            actions,
+            action_log_probs,
+            values,
+            glimpse_locations,
+            locations: None,
+            location_log_probs: None,
+            state: RecurrentState {
+                lstm: vec![s],
+                location: Vec::new(),
+            },
+        })
+    }
+
+    fn value(
+        &self,
+        features: Tensor<2>,
+        dones: &[bool],
+        state: &RecurrentState,
+    ) -> Result<Vec<f32>, NetworkError> {
+        let (columns, _) = self.step(features, dones, state)?;
+        Ok(value_column(columns, self.heads.spec()))
+    }
+
+    fn evaluate(
+        &self,
+        features: Tensor<2>,
+        batch: &SequenceBatch<'_>,
+    ) -> Result<Evaluation, NetworkError> {
+        check_len("dones", batch.dones.len(), batch.len())?;
+        check_len("initial_state.lstm", batch.initial_state.lstm.len(), 1)?;
+        let keep = batch.keep_masks(&device_of(&self.heads.critic));
+        let (h, _) = self
+            .lstm
+            .sequence(features, batch.initial_state.lstm[0].clone(), &keep);
+        let (action_log_probs, action_entropy, values) = self.heads.evaluate(h, batch.actions)?;
+        Ok(Evaluation {
+            action_log_probs,
+            action_entropy,
+            values,
+            location_log_probs: None,
+            location_entropy: None,
+        })
+    }
+
+    fn summarise(&self, s: &mut ModelSummary) {
+        s.push("lstm", vec![self.lstm.d_hidden()], &self.lstm);
+        summarise_heads(&self.heads, s);
+    }
+}
+
+fn summarise_heads(heads: &ActorCritic, s: &mut ModelSummary) {
+    let a = heads.spec().head_outputs();
+    s.push("actor", vec![a], &heads.actor);
+    if let Some(log_std) = &heads.log_std {
+        s.push("log_std", vec![a], log_std);
+    }
+    s.push("critic", vec![1], &heads.critic);
+}
+
+fn summarise_cnn(prefix: &str, cnn: &Cnn, config: &CnnConfig, s: &mut ModelSummary) {
+    let shapes = config.layer_shapes();
+    for (i, conv) in cnn.convs.iter().enumerate() {
+        s.push(format!("{prefix}.conv{}", i + 1), shapes[i].clone(), conv);
+    }
+    s.push(
+        format!("{prefix}.fc"),
+        shapes[shapes.len() - 1].clone(),
+        &cnn.fc,
+    );
+}
+
+fn value_column(columns: Tensor<2>, spec: ActionSpec) -> Vec<f32> {
+    let rows = read_rows(columns, Vec::new());
+    let a = spec.head_outputs();
+    rows.values.chunks(rows.cols).map(|r| r[a]).collect()
+}
+
+/// Configuration of [`Ppo`]: a frame CNN on a stack of frames, FC 512, actor and critic.
+///
+/// ```
+/// use gbac_networks::{ActionSpec, Agent, PpoConfig};
+///
+/// let model = PpoConfig::new(4, 84, 84, ActionSpec::Discrete(6)).init(&burn::tensor::Device::flex()).unwrap();
+/// assert_eq!(model.frame_shape().channels, 4);
+/// ```
+#[derive(Config, Debug)]
+pub struct PpoConfig {
+    /// Stacked frames (channels), 4 in the paper.
+    pub frame_channels: usize,
+    /// Frame height.
+    pub frame_height: usize,
+    /// Frame width.
+    pub frame_width: usize,
+    /// The actor's action space.
+    pub actions: ActionSpec,
+    /// Features out of the CNN's FC.
+    #[config(default = 512)]
+    pub hidden: usize,
+}
+
+impl PpoConfig {
+    /// The CNN's configuration ([`frame_conv_layout`] for the frame size).
+    pub fn cnn(&self) -> CnnConfig {
+        CnnConfig::new(
+            self.frame_channels,
+            self.frame_height,
+            self.frame_width,
+            frame_conv_layout(self.frame_height, self.frame_width),
+            self.hidden,
+        )
+    }
+
+    /// Build from a fixed seed.
+    pub fn init(&self, device: &Device) -> Result<Ppo, NetworkError> {
+        self.init_with_rng(&mut crate::default_init_rng(), device)
+    }
+
+    /// Build, with weights drawn from `rng`.
+    pub fn init_with_rng<R: Rng + ?Sized>(
+        &self,
+        rng: &mut R,
+        device: &Device,
+    ) -> Result<Ppo, NetworkError> {
+        let cnn_config = self.cnn();
+        let cnn = cnn_config.init_with_rng(rng, device)?;
+        let heads = ActorCritic::new(self.hidden, self.actions, rng, device);
+        Ok(Ppo {
+            cnn,
+            heads,
+            frame: FrameShape::new(self.frame_channels, self.frame_height, self.frame_width),
+            cnn_config,
+        })
+    }
+}
+
+/// PPO's feed-forward model (see [`PpoConfig`]).
+#[derive(Module, Debug)]
+pub struct Ppo {
+    /// The frame CNN.
+    pub cnn: Cnn,
+    /// Actor and critic.
+    pub heads: ActorCritic,
+    #[module(skip)]
+    frame: FrameShape,
+    #[module(skip)]
+    cnn_config: CnnConfig,
+}
+
+impl Agent for Ppo {
+    fn frame_shape(&self) -> FrameShape {
+        self.frame
+    }
+
+    fn action_spec(&self) -> ActionSpec {
+        self.heads.spec()
+    }
+
+    fn initial_state(&self, _num_envs: usize) -> RecurrentState {
+        RecurrentState::default()
+    }
+
+    fn act<R: Rng + ?Sized>(
+        &self,
+        frames: Frames<'_>,
+        dones: &[bool],
+        _state: &RecurrentState,
+        mode: ActMode,
+        rng: &mut R,
+    ) -> Result<Act, NetworkError> {
+        let n = dones.len();
+        frames.check(n, self.frame)?;
+        let device = device_of(&self.heads.critic);
+        let features = self.cnn.forward(frames.to_tensor(n, self.frame, &device));
+        let rows = read_rows(
+            self.heads.rollout_columns(features),
+            self.heads.log_std_host(),
+        );
+        let (actions, action_log_probs, values) = self.heads.choose(&rows, n, mode, rng);
+        Ok(Act {
+            actions,
+            action_log_probs,
+            values,
+            glimpse_locations: None,
+            locations: None,
+            location_log_probs: None,
+            state: RecurrentState::default(),
+        })
+    }
+
+    fn value(
+        &self,
+        frames: Frames<'_>,
+        dones: &[bool],
+        _state: &RecurrentState,
+    ) -> Result<Vec<f32>, NetworkError> {
+        let n = dones.len();
+        frames.check(n, self.frame)?;
+        let device = device_of(&self.heads.critic);
+        let features = self.cnn.forward(frames.to_tensor(n, self.frame, &device));
+        Ok(value_column(
+            self.heads.rollout_columns(features),
+            self.heads.spec(),
+        ))
+    }
+
+    fn evaluate(&self, batch: &SequenceBatch<'_>) -> Result<Evaluation, NetworkError> {
+        let n = batch.len();
+        batch.frames.check(n, self.frame)?;
+        let device = device_of(&self.heads.critic);
+        let features = self
+            .cnn
+            .forward(batch.frames.to_tensor(n, self.frame, &device));
+        let (action_log_probs, action_entropy, values) =
+            self.heads.evaluate(features, batch.actions)?;
+        Ok(Evaluation {
+            action_log_probs,
+            action_entropy,
+            values,
+            location_log_probs: None,
+            location_entropy: None,
+        })
+    }
+
+    fn summary(&self) -> ModelSummary {
+        let f = self.frame;
+        let mut s = ModelSummary::new(format!(
+            "PPO on {}x{}x{}, FC {}, actions {:?}",
+            f.channels,
+            f.height,
+            f.width,
+            self.cnn_config.d_output,
+            self.heads.spec()
+        ));
+        summarise_cnn("cnn", &self.cnn, &self.cnn_config, &mut s);
+        summarise_heads(&self.heads, &mut s);
+        s
+    }
+}
+
+/// Configuration of [`PpoLstm`]: a frame CNN on one frame, FC 512, LSTM 128, heads
+/// (CleanRL's `ppo_atari_lstm`).
+///
+/// ```
+/// use gbac_networks::{Agent, PpoLstmConfig};
+///
+/// let model = PpoLstmConfig::atari(6).init(&burn::tensor::Device::flex()).unwrap();
+/// assert_eq!(model.summary().total(), 2_031_175);
+/// ```
+#[derive(Config, Debug)]
+pub struct PpoLstmConfig {
+    /// Frame channels (1: one gray frame).
+    pub frame_channels: usize,
+    /// Frame height.
+    pub frame_height: usize,
+    /// Frame width.
+    pub frame_width: usize,
+    /// The actor's action space.
+    pub actions: ActionSpec,
+    /// Features out of the CNN's FC.
+    #[config(default = 512)]
+    pub hidden: usize,
+    /// LSTM hidden size.
+    #[config(default = 128)]
+    pub lstm_hidden: usize,
+}
+
+impl PpoLstmConfig {
+    /// PPO+LSTM on the full gray 210x160 Atari frame.
+    pub fn atari(num_actions: usize) -> Self {
+        Self::new(1, 210, 160, ActionSpec::Discrete(num_actions))
+    }
+
+    /// The CNN's configuration.
+    pub fn cnn(&self) -> CnnConfig {
+        CnnConfig::new(
+            self.frame_channels,
+            self.frame_height,
+            self.frame_width,
+            frame_conv_layout(self.frame_height, self.frame_width),
+            self.hidden,
+        )
+    }
+
+    /// Build from a fixed seed.
+    pub fn init(&self, device: &Device) -> Result<PpoLstm, NetworkError> {
+        self.init_with_rng(&mut crate::default_init_rng(), device)
+    }
+
+    /// Build, with weights drawn from `rng`.
+    pub fn init_with_rng<R: Rng + ?Sized>(
+        &self,
+        rng: &mut R,
+        device: &Device,
+    ) -> Result<PpoLstm, NetworkError> {
+        let cnn_config = self.cnn();
+        let cnn = cnn_config.init_with_rng(rng, device)?;
+        let core = RecurrentCore::new(self.hidden, self.lstm_hidden, self.actions, rng, device);
+        Ok(PpoLstm {
+            cnn,
+            core,
+            frame: FrameShape::new(self.frame_channels, self.frame_height, self.frame_width),
+            cnn_config,
+        })
+    }
+}
+
+/// PPO+LSTM (see [`PpoLstmConfig`]).
+#[derive(Module, Debug)]
+pub struct PpoLstm {
+    /// The frame CNN.
+    pub cnn: Cnn,
+    /// LSTM and heads.
+    pub core: RecurrentCore,
+    #[module(skip)]
+    frame: FrameShape,
+    #[module(skip)]
+    cnn_config: CnnConfig,
+}
+
+impl PpoLstm {
+    fn features(&self, frames: Frames<'_>, n: usize) -> Result<Tensor<2>, NetworkError> {
+        frames.check(n, self.frame)?;
+        let device = device_of(&self.core.heads.critic);
+        Ok(self.cnn.forward(frames.to_tensor(n, self.frame, &device)))
+    }
+}
+
+impl Agent for PpoLstm {
+    fn frame_shape(&self) -> FrameShape {
+        self.frame
+    }
+
+    fn action_spec(&self) -> ActionSpec {
+        self.core.heads.spec()
+    }
+
+    fn initial_state(&self, num_envs: usize) -> RecurrentState {
+        self.core.initial_state(num_envs)
+    }
+
+    fn act<R: Rng + ?Sized>(
+        &self,
+        frames: Frames<'_>,
+        dones: &[bool],
+        state: &RecurrentState,
+        mode: ActMode,
+        rng: &mut R,
+    ) -> Result<Act, NetworkError> {
+        let features = self.features(frames, dones.len())?;
+        self.core.act(features, dones, state, mode, rng, None)
+    }
+
+    fn value(
+        &self,
+        frames: Frames<'_>,
+        dones: &[bool],
+        state: &RecurrentState,
+    ) -> Result<Vec<f32>, NetworkError> {
+        let features = self.features(frames, dones.len())?;
+        self.core.value(features, dones, state)
+    }
+
+    fn evaluate(&self, batch: &SequenceBatch<'_>) -> Result<Evaluation, NetworkError> {
+        let features = self.features(batch.frames, batch.len())?;
+        self.core.evaluate(features, batch)
+    }
+
+    fn summary(&self) -> ModelSummary {
+        let f = self.frame;
+        let mut s = ModelSummary::new(format!(
+            "PPO+LSTM on {}x{}x{}, FC {}, LSTM {}, actions {:?}",
+            f.channels,
+            f.height,
+            f.width,
+            self.cnn_config.d_output,
+            self.core.lstm.d_hidden(),
+            self.core.heads.spec()
+        ));
+        summarise_cnn("cnn", &self.cnn, &self.cnn_config, &mut s);
+        self.core.summarise(&mut s);
+        s
+    }
+}
+
+/// Configuration of [`PpoRandom`]: GBAC's retina and glimpse network, an LSTM and heads; the
+/// glimpse goes to a uniformly random location every step.
+///
+/// ```
+/// use gbac_networks::{Agent, PpoRandomConfig};
+///
+/// let model = PpoRandomConfig::atari(6).init(&burn::tensor::Device::flex()).unwrap();
+/// assert!(model.has_retina() && !model.has_location_policy());
+/// ```
+#[derive(Config, Debug)]
+pub struct PpoRandomConfig {
+    /// Frame channels.
+    pub frame_channels: usize,
+    /// Frame height.
+    pub frame_height: usize,
+    /// Frame width.
+    pub frame_width: usize,
+    /// Glimpse size `g`.
+    pub glimpse_size: usize,
+    /// Patches per glimpse.
+    pub num_patches: usize,
+    /// The actor's action space.
+    pub actions: ActionSpec,
+    /// Patch scale factor.
+    #[config(default = 2)]
+    pub scale: usize,
+    /// Glimpse features `h_g`.
+    #[config(default = 384)]
+    pub h_g: usize,
+    /// LSTM hidden size.
+    #[config(default = 128)]
+    pub lstm_hidden: usize,
+}
+
+impl PpoRandomConfig {
+    /// 3 patches of 40 on the gray 210x160 Atari frame (the paper's comparison).
+    pub fn atari(num_actions: usize) -> Self {
+        Self::new(1, 210, 160, 40, 3, ActionSpec::Discrete(num_actions))
+    }
+
+    /// The glimpse CNN's configuration.
+    pub fn glimpse_cnn(&self) -> CnnConfig {
+        let g = self.glimpse_size;
+        CnnConfig::new(
+            self.num_patches * self.frame_channels,
+            g,
+            g,
+            glimpse_conv_layout(g),
+            self.h_g,
+        )
+    }
+
+    /// Build from a fixed seed.
+    pub fn init(&self, device: &Device) -> Result<PpoRandom, NetworkError> {
+        self.init_with_rng(&mut crate::default_init_rng(), device)
+    }
+
+    /// Build, with weights drawn from `rng`.
+    pub fn init_with_rng<R: Rng + ?Sized>(
+        &self,
+        rng: &mut R,
+        device: &Device,
+    ) -> Result<PpoRandom, NetworkError> {
+        let frame = FrameShape::new(self.frame_channels, self.frame_height, self.frame_width);
+        let retina = Retina::new(
+            &RetinaConfig::new(self.glimpse_size, self.num_patches).with_scale(self.scale),
+            frame,
+        )?;
+        let cnn_config = self.glimpse_cnn();
+        let glimpse = cnn_config.init_with_rng(rng, device)?;
+        let core = RecurrentCore::new(self.h_g, self.lstm_hidden, self.actions, rng, device);
+        Ok(PpoRandom {
+            glimpse,
+            core,
+            retina,
+            cnn_config,
+        })
+    }
+}
+
+/// PPO Random (see [`PpoRandomConfig`]).
+#[derive(Module, Debug)]
+pub struct PpoRandom {
+    /// Glimpse network.
+    pub glimpse: Cnn,
+    /// LSTM and heads.
+    pub core: RecurrentCore,
+    #[module(skip)]
+    retina: Retina,
+    #[module(skip)]
+    cnn_config: CnnConfig,
+}
+
+impl PpoRandom {
+    fn features(
+        &self,
+        frames: Frames<'_>,
+        locations: &[[f32; 2]],
+    ) -> Result<Tensor<2>, NetworkError> {
+        let n = locations.len();
+        frames.check(n, self.retina.frame_shape())?;
+        let mut out = vec![0.0f32; self.retina.output_len(n)];
+        match frames {
+            Frames::U8(f) => self.retina.par_extract_into(f, locations, &mut out)?,
+            Frames::F32(f) => self.retina.par_extract_into(f, locations, &mut out)?,
+        }
+        let [c, g, _] = self.retina.glimpse_shape();
+        let device = device_of(&self.core.heads.critic);
+        Ok(self.glimpse.forward(Tensor::from_data(
+            TensorData::new(out, [n, c, g, g]),
+            &device,
+        )))
+    }
+}
+
+impl Agent for PpoRandom {
+    fn frame_shape(&self) -> FrameShape {
+        self.retina.frame_shape()
+    }
+
+    fn action_spec(&self) -> ActionSpec {
+        self.core.heads.spec()
+    }
+
+    fn has_retina(&self) -> bool {
+        true
+    }
+
+    fn initial_state(&self, num_envs: usize) -> RecurrentState {
+        self.core.initial_state(num_envs)
+    }
+
+    /// Glimpses each frame at a fresh uniform location in `[-1, 1]^2` drawn from `rng`.
+    fn act<R: Rng + ?Sized>(
+        &self,
+        frames: Frames<'_>,
+        dones: &[bool],
+        state: &RecurrentState,
+        mode: ActMode,
+        rng: &mut R,
+    ) -> Result<Act, NetworkError> {
+        let locations: Vec<[f32; 2]> = (0..dones.len())
+            .map(|_| {
+                [
+                    rng.random_range(-1.0f32..=1.0),
+                    rng.random_range(-1.0f32..=1.0),
+                ]
+            })
+            .collect();
+        let features = self.features(frames, &locations)?;
+        self.core
+            .act(features, dones, state, mode, rng, Some(locations))
+    }
+
+    /// Values at the centre location (the critic's bootstrap needs no random draw).
+    fn value(
+        &self,
+        frames: Frames<'_>,
+        dones: &[bool],
+        state: &RecurrentState,
+    ) -> Result<Vec<f32>, NetworkError> {
+        let features = self.features(frames, &vec![[0.0, 0.0]; dones.len()])?;
+        self.core.value(features, dones, state)
+    }
+
+    fn evaluate(&self, batch: &SequenceBatch<'_>) -> Result<Evaluation, NetworkError> {
+        let at = batch.glimpse_locations.ok_or_else(|| {
+            NetworkError::Config("PPO Random needs the stored glimpse locations".into())
+        })?;
+        check_len("glimpse_locations", at.len(), batch.len())?;
+        let features = self.features(batch.frames, at)?;
+        self.core.evaluate(features, batch)
+    }
+
+    fn summary(&self) -> ModelSummary {
+        let f = self.retina.frame_shape();
+        let r = self.retina.config();
+        let mut s = ModelSummary::new(format!(
+            "PPO Random {}p x {} on {}x{}x{}, h_g {}, LSTM {}, actions {:?}",
+            r.num_patches,
+            r.glimpse_size,
+            f.channels,
+            f.height,
+            f.width,
+            self.cnn_config.d_output,
+            self.core.lstm.d_hidden(),
+            self.core.heads.spec()
+        ));
+        let [c, g, _] = self.retina.glimpse_shape();
+        s.push_params("retina", vec![c, g, g], 0);
+        summarise_cnn("glimpse", &self.glimpse, &self.cnn_config, &mut s);
+        self.core.summarise(&mut s);
+        s
+    }
+}

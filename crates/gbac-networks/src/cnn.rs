@@ -1,0 +1,277 @@
+//! Convolutional encoders: the glimpse network's CNN (layout chosen by glimpse size, spec §3)
+//! and the baselines' frame CNNs (Nature-DQN at 84x84, the paper's full-frame CNN at 210x160).
+//!
+//! Every CNN here is valid-padded convolutions with ReLU, flattened, then one linear layer
+//! with ReLU to `d_output` features.
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::nn::Linear;
+use burn::nn::conv::Conv2d;
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor};
+use rand::Rng;
+
+use crate::NetworkError;
+use crate::init::{RELU_GAIN, conv2d, linear};
+
+/// One convolution: output channels, kernel and stride (`[height, width]`).
+#[derive(Config, Debug, PartialEq, Eq)]
+pub struct ConvLayer {
+    /// Output channels.
+    pub channels: usize,
+    /// Kernel size `[kh, kw]`.
+    pub kernel: [usize; 2],
+    /// Stride `[sh, sw]`.
+    pub stride: [usize; 2],
+}
+
+impl ConvLayer {
+    /// A square layer: `channels`, kernel `k x k`, stride `s`.
+    pub fn square(channels: usize, kernel: usize, stride: usize) -> Self {
+        Self::new(channels, [kernel, kernel], [stride, stride])
+    }
+}
+
+/// The glimpse CNN's layers for glimpse size `g` (spec §3 table): 1 layer of 64 channels,
+/// 2 layers of 32, 64 or 3 layers of 32, 64, 64.
+///
+/// ```
+/// use gbac_networks::cnn::{glimpse_conv_layout, ConvLayer};
+///
+/// assert_eq!(glimpse_conv_layout(40), vec![ConvLayer::square(32, 6, 3), ConvLayer::square(64, 4, 2)]);
+/// assert_eq!(glimpse_conv_layout(12), vec![ConvLayer::square(64, 4, 2)]);
+/// ```
+pub fn glimpse_conv_layout(g: usize) -> Vec<ConvLayer> {
+    let ks: &[(usize, usize)] = match g {
+        0..=15 => &[(4, 2)],
+        16..=25 => &[(6, 4)],
+        26..=35 => &[(5, 2), (4, 2)],
+        36..=55 => &[(6, 3), (4, 2)],
+        56..=65 => &[(8, 4), (4, 2)],
+        66..=75 => &[(8, 4), (6, 2)],
+        76..=85 => &[(8, 4), (4, 2), (4, 1)],
+        86..=96 => &[(8, 4), (4, 2), (3, 1)],
+        97..=105 => &[(10, 5), (4, 2), (2, 1)],
+        106..=125 => &[(10, 5), (4, 2), (3, 1)],
+        126..=135 => &[(10, 5), (6, 2), (3, 1)],
+        136..=145 => &[(8, 4), (6, 3), (3, 1)],
+        _ => &[(8, 4), (6, 3), (4, 1)],
+    };
+    let channels: &[usize] = match ks.len() {
+        1 => &[64],
+        2 => &[32, 64],
+        _ => &[32, 64, 64],
+    };
+    ks.iter()
+        .zip(channels)
+        .map(|(&(k, s), &c)| ConvLayer::square(c, k, s))
+        .collect()
+}
+
+/// Nature-DQN's layers, for 84x84 frames: (32, 8, 4), (64, 4, 2), (64, 3, 1).
+pub fn nature_conv_layout() -> Vec<ConvLayer> {
+    vec![
+        ConvLayer::square(32, 8, 4),
+        ConvLayer::square(64, 4, 2),
+        ConvLayer::square(64, 3, 1),
+    ]
+}
+
+/// The paper's full-frame layers, for 210x160 frames: (32, 15, 5), (64, 5, stride (4, 3)),
+/// (64, 3, 1); like Nature-DQN at 84x84 they end at 7x7x64.
+pub fn full_frame_conv_layout() -> Vec<ConvLayer> {
+    vec![
+        ConvLayer::square(32, 15, 5),
+        ConvLayer::new(64, [5, 5], [4, 3]),
+        ConvLayer::square(64, 3, 1),
+    ]
+}
+
+/// The frame CNN a baseline uses on a `height x width` frame: the paper's full-frame layout
+/// on Atari-sized frames (at least 150 rows, e.g. 210x160), Nature-DQN otherwise (84x84,
+/// CarRacing's 96x96).
+///
+/// ```
+/// use gbac_networks::cnn::{frame_conv_layout, full_frame_conv_layout, nature_conv_layout};
+///
+/// assert_eq!(frame_conv_layout(210, 160), full_frame_conv_layout());
+/// assert_eq!(frame_conv_layout(84, 84), nature_conv_layout());
+/// ```
+pub fn frame_conv_layout(height: usize, width: usize) -> Vec<ConvLayer> {
+    if height >= 150 && conv_output_hw(&full_frame_conv_layout(), height, width).is_some() {
+        full_frame_conv_layout()
+    } else {
+        nature_conv_layout()
+    }
+}
+
+/// Spatial output `[h, w]` of valid-padded `layers` on an `height x width` input, or `None`
+/// when some layer's kernel does not fit its input.
+pub fn conv_output_hw(layers: &[ConvLayer], height: usize, width: usize) -> Option<[usize; 2]> {
+    let mut hw = [height, width];
+    for layer in layers {
+        for (a, side) in hw.iter_mut().enumerate() {
+            if layer.kernel[a] > *side || layer.stride[a] == 0 {
+                return None;
+            }
+            *side = (*side - layer.kernel[a]) / layer.stride[a] + 1;
+        }
+    }
+    Some(hw)
+}
+
+/// Configuration of a [`Cnn`]: input `[channels, height, width]`, conv layers, FC size.
+///
+/// ```
+/// use gbac_networks::cnn::{CnnConfig, nature_conv_layout};
+///
+/// let config = CnnConfig::new(4, 84, 84, nature_conv_layout(), 512);
+/// assert_eq!(config.flat_features().unwrap(), 3136);
+/// ```
+#[derive(Config, Debug)]
+pub struct CnnConfig {
+    /// Input channels.
+    pub in_channels: usize,
+    /// Input height.
+    pub height: usize,
+    /// Input width.
+    pub width: usize,
+    /// Convolutions, in order.
+    pub layers: Vec<ConvLayer>,
+    /// Features out of the final linear layer.
+    pub d_output: usize,
+}
+
+impl CnnConfig {
+    /// Features entering the linear layer (`channels * h * w` of the last conv).
+    pub fn flat_features(&self) -> Result<usize, NetworkError> {
+        let [h, w] = conv_output_hw(&self.layers, self.height, self.width).ok_or_else(|| {
+            NetworkError::ConvDoesNotFit {
+                height: self.height,
+                width: self.width,
+                layers: format!(
+                    "{:?}",
+                    self.layers
+                        .iter()
+                        .map(|l| (l.kernel, l.stride))
+                        .collect::<Vec<_>>()
+                ),
+            }
+        })?;
+        let c = self.layers.last().map_or(self.in_channels, |l| l.channels);
+        Ok(c * h * w)
+    }
+
+    /// Build with orthogonal weights (gain `sqrt(2)`) and zero biases, drawing from `rng`.
+    pub fn init_with_rng<R: Rng + ?Sized>(
+        &self,
+        rng: &mut R,
+        device: &Device,
+    ) -> Result<Cnn, NetworkError> {
+        let flat = self.flat_features()?;
+        let mut convs = Vec::with_capacity(self.layers.len());
+        let mut c_in = self.in_channels;
+        for layer in &self.layers {
+            convs.push(conv2d(
+                [c_in, layer.channels],
+                layer.kernel,
+                layer.stride,
+                RELU_GAIN,
+                rng,
+                device,
+            ));
+            c_in = layer.channels;
+        }
+        Ok(Cnn {
+            convs,
+            fc: linear(flat, self.d_output, RELU_GAIN, rng, device),
+        })
+    }
+
+    /// Build from a fixed seed (see [`init_with_rng`](Self::init_with_rng)).
+    pub fn init(&self, device: &Device) -> Result<Cnn, NetworkError> {
+        self.init_with_rng(&mut crate::default_init_rng(), device)
+    }
+
+    /// Output shape of each layer, `[channels, h, w]` (convs) then `[d_output]`, for summaries.
+    pub fn layer_shapes(&self) -> Vec<Vec<usize>> {
+        let mut shapes = Vec::new();
+        let mut hw = [self.height, self.width];
+        for layer in &self.layers {
+            for (a, side) in hw.iter_mut().enumerate() {
+                *side = side.saturating_sub(layer.kernel[a]) / layer.stride[a].max(1) + 1;
+            }
+            shapes.push(vec![layer.channels, hw[0], hw[1]]);
+        }
+        shapes.push(vec![self.d_output]);
+        shapes
+    }
+}
+
+/// Convolutions with ReLU, flatten, linear with ReLU.
+#[derive(Module, Debug)]
+pub struct Cnn {
+    /// The convolutions, in order.
+    pub convs: Vec<Conv2d>,
+    /// The final linear layer.
+    pub fc: Linear,
+}
+
+impl Cnn {
+    /// Encode a batch.
+    ///
+    /// # Shapes
+    /// `[N, C, H, W] -> [N, d_output]`
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
+        let mut x = x;
+        for conv in &self.convs {
+            x = relu(conv.forward(x));
+        }
+        let [n, c, h, w] = x.dims();
+        relu(self.fc.forward(x.reshape([n, c * h * w])))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_glimpse_size_of_the_table_gives_a_positive_output() {
+        for g in 8..=160 {
+            let layers = glimpse_conv_layout(g);
+            let hw = conv_output_hw(&layers, g, g);
+            assert!(
+                hw.is_some_and(|[h, w]| h > 0 && w > 0),
+                "g = {g}: {layers:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn table_boundaries() {
+        assert_eq!(glimpse_conv_layout(15).len(), 1);
+        assert_eq!(glimpse_conv_layout(16), vec![ConvLayer::square(64, 6, 4)]);
+        assert_eq!(glimpse_conv_layout(96)[2], ConvLayer::square(64, 3, 1));
+        assert_eq!(glimpse_conv_layout(146)[2], ConvLayer::square(64, 4, 1));
+    }
+
+    #[test]
+    fn both_frame_cnns_end_at_7x7() {
+        assert_eq!(conv_output_hw(&nature_conv_layout(), 84, 84), Some([7, 7]));
+        assert_eq!(
+            conv_output_hw(&full_frame_conv_layout(), 210, 160),
+            Some([7, 7])
+        );
+        assert_eq!(frame_conv_layout(210, 160), full_frame_conv_layout());
+        assert_eq!(frame_conv_layout(84, 84), nature_conv_layout());
+    }
+
+    #[test]
+    fn a_kernel_larger_than_its_input_is_an_error() {
+        let config = CnnConfig::new(1, 10, 10, nature_conv_layout(), 16);
+        let err = config.flat_features().unwrap_err().to_string();
+        assert!(err.contains("10x10"), "{err}");
+    }
+}
