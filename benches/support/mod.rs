@@ -1,3 +1,4 @@
+#![allow(dead_code)] // each bench uses a different part
 //! What the benches share: criterion timings kept for a summary table printed at the end,
 //! so that ratios between implementations come out of one run.
 

@@ -64,6 +64,14 @@ impl Frames<'_> {
         Ok(())
     }
 
+    /// The same values as the CNNs' host input.
+    pub fn host(&self) -> crate::cnn::HostImages<'_> {
+        match *self {
+            Self::U8(f) => crate::cnn::HostImages::U8(f),
+            Self::F32(f) => crate::cnn::HostImages::F32(f),
+        }
+    }
+
     /// The frames as a `[N, C, H, W]` float tensor (u8 scaled by 1/255).
     pub fn to_tensor(&self, envs: usize, shape: FrameShape, device: &Device) -> Tensor<4> {
         let dims = [envs, shape.channels, shape.height, shape.width];

@@ -5,7 +5,7 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 use gbac_glimpse::{FrameShape, Retina, RetinaConfig};
 use rand::{Rng, RngExt};
 
@@ -14,7 +14,7 @@ use crate::agent::{
     Act, ActMode, ActionSpec, Agent, Evaluation, Frames, RecurrentState, SequenceBatch, check_len,
     device_of, keep_mask,
 };
-use crate::cnn::{Cnn, CnnConfig, frame_conv_layout, glimpse_conv_layout};
+use crate::cnn::{Cnn, CnnConfig, HostImages, frame_conv_layout, glimpse_conv_layout};
 use crate::heads::{ActorCritic, read_rows};
 use crate::lstm::{FusedLstm, LstmConfig, LstmState};
 use crate::summary::ModelSummary;
@@ -151,6 +151,10 @@ fn summarise_cnn(prefix: &str, cnn: &Cnn, config: &CnnConfig, s: &mut ModelSumma
     );
 }
 
+fn frame_dims(n: usize, f: FrameShape) -> [usize; 4] {
+    [n, f.channels, f.height, f.width]
+}
+
 fn value_column(columns: Tensor<2>, spec: ActionSpec) -> Vec<f32> {
     let rows = read_rows(columns, Vec::new());
     let a = spec.head_outputs();
@@ -252,7 +256,9 @@ impl Agent for Ppo {
         let n = dones.len();
         frames.check(n, self.frame)?;
         let device = device_of(&self.heads.critic);
-        let features = self.cnn.forward(frames.to_tensor(n, self.frame, &device));
+        let features = self
+            .cnn
+            .forward_host(frames.host(), frame_dims(n, self.frame), &device);
         let rows = read_rows(
             self.heads.rollout_columns(features),
             self.heads.log_std_host(),
@@ -278,7 +284,9 @@ impl Agent for Ppo {
         let n = dones.len();
         frames.check(n, self.frame)?;
         let device = device_of(&self.heads.critic);
-        let features = self.cnn.forward(frames.to_tensor(n, self.frame, &device));
+        let features = self
+            .cnn
+            .forward_host(frames.host(), frame_dims(n, self.frame), &device);
         Ok(value_column(
             self.heads.rollout_columns(features),
             self.heads.spec(),
@@ -289,9 +297,9 @@ impl Agent for Ppo {
         let n = batch.len();
         batch.frames.check(n, self.frame)?;
         let device = device_of(&self.heads.critic);
-        let features = self
-            .cnn
-            .forward(batch.frames.to_tensor(n, self.frame, &device));
+        let features =
+            self.cnn
+                .forward_host(batch.frames.host(), frame_dims(n, self.frame), &device);
         let (action_log_probs, action_entropy, values) =
             self.heads.evaluate(features, batch.actions)?;
         Ok(Evaluation {
@@ -403,7 +411,9 @@ impl PpoLstm {
     fn features(&self, frames: Frames<'_>, n: usize) -> Result<Tensor<2>, NetworkError> {
         frames.check(n, self.frame)?;
         let device = device_of(&self.core.heads.critic);
-        Ok(self.cnn.forward(frames.to_tensor(n, self.frame, &device)))
+        Ok(self
+            .cnn
+            .forward_host(frames.host(), frame_dims(n, self.frame), &device))
     }
 }
 
@@ -572,10 +582,9 @@ impl PpoRandom {
         }
         let [c, g, _] = self.retina.glimpse_shape();
         let device = device_of(&self.core.heads.critic);
-        Ok(self.glimpse.forward(Tensor::from_data(
-            TensorData::new(out, [n, c, g, g]),
-            &device,
-        )))
+        Ok(self
+            .glimpse
+            .forward_host(HostImages::F32(&out), [n, c, g, g], &device))
     }
 }
 

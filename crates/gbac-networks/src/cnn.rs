@@ -9,7 +9,7 @@ use burn::module::Module;
 use burn::nn::Linear;
 use burn::nn::conv::Conv2d;
 use burn::tensor::activation::relu;
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 
 use crate::NetworkError;
@@ -218,6 +218,73 @@ pub struct Cnn {
     pub fc: Linear,
 }
 
+/// Input values of a [`Cnn`] on the host, `[N, C, H, W]`: `u8` pixels (scaled by 1/255) or
+/// floats taken as they are.
+#[derive(Debug, Clone, Copy)]
+pub enum HostImages<'a> {
+    /// Raw pixels.
+    U8(&'a [u8]),
+    /// Float values.
+    F32(&'a [f32]),
+}
+
+impl HostImages<'_> {
+    fn len(&self) -> usize {
+        match self {
+            Self::U8(v) => v.len(),
+            Self::F32(v) => v.len(),
+        }
+    }
+}
+
+/// The patches a valid-padded convolution reads, one row per output position:
+/// `[N * OH * OW, C * KH * KW]` (row `(n, oy, ox)`, column `(c, ky, kx)`, the order of a
+/// conv weight's `[out, in, kh, kw]` flattened).
+fn im2col(
+    images: HostImages<'_>,
+    [n, c, h, w]: [usize; 4],
+    [kh, kw]: [usize; 2],
+    [sh, sw]: [usize; 2],
+) -> (Vec<f32>, [usize; 2]) {
+    let (oh, ow) = ((h - kh) / sh + 1, (w - kw) / sw + 1);
+    let cols = c * kh * kw;
+    let mut out = vec![0.0f32; n * oh * ow * cols];
+    let fill = |row_block: &mut [f32], img: usize, get: &dyn Fn(usize) -> f32| {
+        for oy in 0..oh {
+            for ox in 0..ow {
+                let row = &mut row_block[(oy * ow + ox) * cols..(oy * ow + ox + 1) * cols];
+                let mut k = 0;
+                for ch in 0..c {
+                    let plane = (img * c + ch) * h * w;
+                    for ky in 0..kh {
+                        let base = plane + (oy * sh + ky) * w + ox * sw;
+                        for kx in 0..kw {
+                            row[k] = get(base + kx);
+                            k += 1;
+                        }
+                    }
+                }
+            }
+        }
+    };
+    let per_image = oh * ow * cols;
+    match images {
+        HostImages::U8(v) => {
+            let get = |i: usize| f32::from(v[i]) * (1.0 / 255.0);
+            out.chunks_mut(per_image)
+                .enumerate()
+                .for_each(|(img, block)| fill(block, img, &get));
+        }
+        HostImages::F32(v) => {
+            let get = |i: usize| v[i];
+            out.chunks_mut(per_image)
+                .enumerate()
+                .for_each(|(img, block)| fill(block, img, &get));
+        }
+    }
+    (out, [oh, ow])
+}
+
 impl Cnn {
     /// Encode a batch.
     ///
@@ -228,6 +295,59 @@ impl Cnn {
         for conv in &self.convs {
             x = relu(conv.forward(x));
         }
+        self.head(x)
+    }
+
+    /// Encode a batch of host images `[N, C, H, W]` (`shape`), on `device`.
+    ///
+    /// Same result as [`forward`](Self::forward) on the same values; faster, because the first
+    /// convolution, whose input needs no gradient, runs as one matmul over patches gathered
+    /// on the host (burn-flex's direct convolution is several times slower on these shapes).
+    ///
+    /// # Panics
+    /// If `images` does not hold `shape`'s values.
+    pub fn forward_host(
+        &self,
+        images: HostImages<'_>,
+        shape: [usize; 4],
+        device: &Device,
+    ) -> Tensor<2> {
+        assert_eq!(
+            images.len(),
+            shape.iter().product::<usize>(),
+            "host images do not match {shape:?}"
+        );
+        let Some((first, rest)) = self.convs.split_first() else {
+            let values = match images {
+                HostImages::U8(v) => v.iter().map(|&p| f32::from(p) / 255.0).collect(),
+                HostImages::F32(v) => v.to_vec(),
+            };
+            return self.head(Tensor::from_data(TensorData::new(values, shape), device));
+        };
+        let [out_c, in_c, kh, kw] = first.weight.dims();
+        let (patches, [oh, ow]) = im2col(images, shape, [kh, kw], first.stride);
+        let n = shape[0];
+        let patches = Tensor::<2>::from_data(
+            TensorData::new(patches, [n * oh * ow, in_c * kh * kw]),
+            device,
+        );
+        let weight = first
+            .weight
+            .val()
+            .reshape([out_c, in_c * kh * kw])
+            .transpose();
+        let mut y = patches.matmul(weight);
+        if let Some(b) = &first.bias {
+            y = y.add(b.val().reshape([1, out_c]));
+        }
+        let mut x = relu(y).reshape([n, oh, ow, out_c]).permute([0, 3, 1, 2]);
+        for conv in rest {
+            x = relu(conv.forward(x));
+        }
+        self.head(x)
+    }
+
+    fn head(&self, x: Tensor<4>) -> Tensor<2> {
         let [n, c, h, w] = x.dims();
         relu(self.fc.forward(x.reshape([n, c * h * w])))
     }
@@ -266,6 +386,41 @@ mod tests {
         );
         assert_eq!(frame_conv_layout(210, 160), full_frame_conv_layout());
         assert_eq!(frame_conv_layout(84, 84), nature_conv_layout());
+    }
+
+    #[test]
+    fn the_host_path_equals_burns_convolution() {
+        let device = Device::flex();
+        for (layers, shape) in [
+            (glimpse_conv_layout(40), [3usize, 6, 40, 40]),
+            (full_frame_conv_layout(), [2, 1, 210, 160]),
+            (vec![ConvLayer::new(8, [3, 5], [2, 3])], [2, 2, 11, 17]),
+        ] {
+            let config = CnnConfig::new(shape[1], shape[2], shape[3], layers, 16);
+            let cnn = config.init(&device).unwrap();
+            let pixels: Vec<u8> = (0..shape.iter().product::<usize>())
+                .map(|i| (i * 37 % 256) as u8)
+                .collect();
+            let floats: Vec<f32> = pixels.iter().map(|&p| f32::from(p) / 255.0).collect();
+            let want: Vec<f32> = cnn
+                .forward(Tensor::from_data(
+                    TensorData::new(floats.clone(), shape),
+                    &device,
+                ))
+                .into_data()
+                .try_into_vec()
+                .unwrap();
+            for images in [HostImages::U8(&pixels), HostImages::F32(&floats)] {
+                let got: Vec<f32> = cnn
+                    .forward_host(images, shape, &device)
+                    .into_data()
+                    .try_into_vec()
+                    .unwrap();
+                for (a, b) in got.iter().zip(&want) {
+                    assert!((a - b).abs() <= 1e-4 * b.abs().max(1.0), "{a} vs {b}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -24,7 +24,7 @@ use crate::agent::{
     Act, ActMode, ActionSpec, Agent, Evaluation, Frames, RecurrentState, SequenceBatch, check_len,
     device_of, keep_mask, param_ids,
 };
-use crate::cnn::{Cnn, CnnConfig, glimpse_conv_layout};
+use crate::cnn::{Cnn, CnnConfig, HostImages, glimpse_conv_layout};
 use crate::distributions::{TruncatedNormal, TruncatedNormalTensor};
 use crate::heads::{ActorCritic, read_rows};
 use crate::init::{ACTOR_GAIN, RELU_GAIN, linear};
@@ -263,12 +263,13 @@ impl Gbac {
         device_of(&self.heads.critic)
     }
 
-    fn glimpses(
+    /// Glimpse features `[N, h_g]` of `frames` at `locations`.
+    fn glimpse_features(
         &self,
         frames: Frames<'_>,
         locations: &[[f32; 2]],
         device: &Device,
-    ) -> Result<Tensor<4>, NetworkError> {
+    ) -> Result<Tensor<2>, NetworkError> {
         let n = locations.len();
         let mut out = vec![0.0f32; self.retina.output_len(n)];
         match frames {
@@ -276,10 +277,9 @@ impl Gbac {
             Frames::F32(f) => self.retina.par_extract_into(f, locations, &mut out)?,
         }
         let [c, g, _] = self.retina.glimpse_shape();
-        Ok(Tensor::from_data(
-            TensorData::new(out, [n, c, g, g]),
-            device,
-        ))
+        Ok(self
+            .glimpse
+            .forward_host(HostImages::F32(&out), [n, c, g, g], device))
     }
 
     /// One step's tensors: `[N, A + 1 + 2]` columns (actor, value, mu) and the new states.
@@ -305,9 +305,7 @@ impl Gbac {
             Some(k) => s.clone().masked(k.clone()),
             None => s.clone(),
         };
-        let k = self
-            .glimpse
-            .forward(self.glimpses(frames, &glimpse_at, &device)?);
+        let k = self.glimpse_features(frames, &glimpse_at, &device)?;
         let action_state = self
             .action_lstm
             .cell(self.action_lstm.project(k.clone()), mask(&state.lstm[0]));
@@ -445,15 +443,12 @@ impl Agent for Gbac {
         let device = self.device();
         let keep = batch.keep_masks(&device);
 
-        let k = self
-            .glimpse
-            .forward(self.glimpses(batch.frames, glimpse_at, &device)?);
+        let k = self.glimpse_features(batch.frames, glimpse_at, &device)?;
         let (h_action, _) =
             self.action_lstm
                 .sequence(k.clone(), batch.initial_state.lstm[0].clone(), &keep);
         let (action_log_probs, action_entropy, values) =
             self.heads.evaluate(h_action, batch.actions)?;
-
         let g = self
             .location
             .merge(k, locations_tensor(glimpse_at, &device));

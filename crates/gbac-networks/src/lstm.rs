@@ -193,3 +193,23 @@ impl FusedLstm {
         (Tensor::cat(outputs, 0), state)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::agent::keep_mask;
+
+    #[test]
+    fn a_done_step_zeroes_the_state_before_the_cell() {
+        let device = Device::flex();
+        let lstm = LstmConfig::new(2, 3).init(&device);
+        let x = Tensor::<2>::ones([1, 2], &device);
+        let big = LstmState {
+            h: Tensor::ones([1, 3], &device).mul_scalar(5.0),
+            c: Tensor::ones([1, 3], &device).mul_scalar(5.0),
+        };
+        let reset = lstm.step(x.clone(), big, keep_mask(&[true], &device));
+        let fresh = lstm.step(x, LstmState::zeros(1, 3, &device), None);
+        assert_eq!(reset.h.into_data(), fresh.h.into_data());
+    }
+}

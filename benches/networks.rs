@@ -1,0 +1,329 @@
+//! Speed of GBAC 3p x 40 and PPO+LSTM (full frame): the rollout step for 8 envs and a
+//! training minibatch (2 envs x 128 steps: forward, PPO-style loss, backward, Adam), on the
+//! default device (burn-flex).
+//!
+//! `cargo bench --bench networks` prints criterion's figures, then the four timings, where a
+//! GBAC minibatch's time goes, and the projected PPO compute rate of the paper's Atari setting
+//! (8 envs x 128 steps, 4 minibatches x 4 epochs): `1024 / (128 * rollout + 16 * minibatch)`
+//! env-steps/s.
+
+// gbac allocates large, short-lived buffers every step (glimpses, patches, activations);
+// glibc returns them to the kernel and page-faults them back in, mimalloc keeps them.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+mod support;
+
+use std::hint::black_box;
+
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Tensor, TensorData};
+use criterion::Criterion;
+use gbac::device::default_device;
+use gbac::networks::cnn::HostImages;
+use gbac::networks::lstm::LstmState;
+use gbac::networks::{
+    ActMode, Actions, Agent, Evaluation, Frames, GbacConfig, PpoLstmConfig, RecurrentState,
+    SequenceBatch,
+};
+use rand::rngs::Xoshiro256PlusPlus;
+use rand::{RngExt, SeedableRng};
+use support::timed;
+
+const ROLLOUT_ENVS: usize = 8;
+const MB_ENVS: usize = 2;
+const MB_STEPS: usize = 128;
+
+/// A rollout's worth of stored data for one minibatch, recorded by the model itself.
+struct Recorded {
+    frames: Vec<u8>,
+    dones: Vec<bool>,
+    actions: Actions,
+    log_probs: Vec<f32>,
+    glimpse_locations: Vec<[f32; 2]>,
+    locations: Vec<[f32; 2]>,
+    location_log_probs: Vec<f32>,
+}
+
+fn record<A: Agent>(model: &A) -> Recorded {
+    let shape = model.frame_shape();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
+    let mut state = model.initial_state(MB_ENVS);
+    let mut r = Recorded {
+        frames: Vec::new(),
+        dones: Vec::new(),
+        actions: Actions::Discrete(Vec::new()),
+        log_probs: Vec::new(),
+        glimpse_locations: Vec::new(),
+        locations: Vec::new(),
+        location_log_probs: Vec::new(),
+    };
+    for t in 0..MB_STEPS {
+        let frames: Vec<u8> = (0..MB_ENVS * shape.len())
+            .map(|_| rng.random::<u8>() & 0x3f)
+            .collect();
+        // An episode boundary every 40 steps, staggered across envs.
+        let dones: Vec<bool> = (0..MB_ENVS).map(|e| (t + 17 * e) % 40 == 39).collect();
+        let act = model
+            .act(
+                Frames::U8(&frames),
+                &dones,
+                &state,
+                ActMode::Sample,
+                &mut rng,
+            )
+            .unwrap();
+        r.frames.extend_from_slice(&frames);
+        r.dones.extend_from_slice(&dones);
+        if let (Actions::Discrete(all), Actions::Discrete(a)) = (&mut r.actions, act.actions) {
+            all.extend(a);
+        }
+        r.log_probs.extend(act.action_log_probs);
+        r.glimpse_locations
+            .extend(act.glimpse_locations.unwrap_or_default());
+        r.locations.extend(act.locations.unwrap_or_default());
+        r.location_log_probs
+            .extend(act.location_log_probs.unwrap_or_default());
+        state = act.state;
+    }
+    r
+}
+
+fn tensor1(values: &[f32], device: &Device) -> Tensor<1> {
+    Tensor::from_data(TensorData::new(values.to_vec(), [values.len()]), device)
+}
+
+/// The shape of PPO's loss (spec §5): clipped surrogates for both policies, a value loss and
+/// the action entropy bonus.
+fn ppo_like_loss(eval: Evaluation, r: &Recorded, device: &Device) -> Tensor<1> {
+    let n = r.log_probs.len();
+    let advantages = tensor1(
+        &(0..n)
+            .map(|i| ((i * 7919) % 13) as f32 / 6.0 - 1.0)
+            .collect::<Vec<_>>(),
+        device,
+    );
+    let returns = tensor1(&vec![0.5; n], device);
+    let clipped = |lp: Tensor<1>, old: &[f32], clip: f64| {
+        let ratio = lp.sub(tensor1(old, device)).exp();
+        let a = ratio.clone().mul(advantages.clone());
+        let b = ratio.clamp(1.0 - clip, 1.0 + clip).mul(advantages.clone());
+        a.min_pair(b).mean().neg()
+    };
+    let mut loss = clipped(eval.action_log_probs, &r.log_probs, 0.1);
+    if let Some(llp) = eval.location_log_probs {
+        loss = loss.add(clipped(llp, &r.location_log_probs, 0.2));
+    }
+    let value_loss = eval.values.sub(returns).square().mean().mul_scalar(0.5);
+    loss.add(value_loss.mul_scalar(0.5))
+        .sub(eval.action_entropy.mean().mul_scalar(0.01))
+}
+
+fn batch<'a>(r: &'a Recorded, initial: &'a RecurrentState, glimpses: bool) -> SequenceBatch<'a> {
+    SequenceBatch {
+        frames: Frames::U8(&r.frames),
+        num_steps: MB_STEPS,
+        num_envs: MB_ENVS,
+        dones: &r.dones,
+        actions: r.actions.as_ref(),
+        glimpse_locations: glimpses.then_some(r.glimpse_locations.as_slice()),
+        locations: glimpses.then_some(r.locations.as_slice()),
+        initial_state: initial,
+    }
+}
+
+fn bench_model<A: Agent + Clone>(c: &mut Criterion, name: &str, model: A) {
+    let device = default_device().autodiff();
+    let mut group = c.benchmark_group(format!("networks/{name}"));
+
+    let valid = model.valid();
+    let shape = valid.frame_shape();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+    let frames: Vec<u8> = (0..ROLLOUT_ENVS * shape.len())
+        .map(|_| rng.random::<u8>() & 0x3f)
+        .collect();
+    let mut state = valid.initial_state(ROLLOUT_ENVS);
+    let dones = [false; ROLLOUT_ENVS];
+    group.bench_function("rollout step, 8 envs", |b| {
+        b.iter_custom(|iters| {
+            timed(&format!("{name} rollout"), iters, || {
+                let act = valid
+                    .act(
+                        Frames::U8(&frames),
+                        &dones,
+                        &state,
+                        ActMode::Sample,
+                        &mut rng,
+                    )
+                    .unwrap();
+                state = black_box(act.state);
+            })
+        })
+    });
+
+    let recorded = record(&valid);
+    let initial = model.initial_state(MB_ENVS);
+    let has_glimpses = valid.has_retina();
+    let mut optimizer = AdamConfig::new().with_epsilon(1e-5).init();
+    let mut trained = Some(model.clone());
+    group.bench_function("train minibatch 2 x 128 (fwd + bwd + Adam)", |b| {
+        b.iter_custom(|iters| {
+            timed(&format!("{name} minibatch"), iters, || {
+                let m = trained.take().unwrap();
+                let eval = m
+                    .evaluate(&batch(&recorded, &initial, has_glimpses))
+                    .unwrap();
+                let grads = ppo_like_loss(eval, &recorded, &device).backward();
+                let grads = GradientsParams::from_grads(grads, &m);
+                trained = Some(optimizer.step(2.5e-4, m, grads));
+            })
+        })
+    });
+    group.bench_function("train minibatch, fwd + bwd only", |b| {
+        b.iter_custom(|iters| {
+            timed(&format!("{name} fwd+bwd"), iters, || {
+                let eval = model
+                    .evaluate(&batch(&recorded, &initial, has_glimpses))
+                    .unwrap();
+                black_box(ppo_like_loss(eval, &recorded, &device).backward());
+            })
+        })
+    });
+    group.finish();
+}
+
+/// Where a GBAC minibatch's forward + backward time goes, part by part.
+fn bench_gbac_parts(c: &mut Criterion) {
+    let device = default_device().autodiff();
+    let model = GbacConfig::atari(6).init(&device).unwrap();
+    let n = MB_ENVS * MB_STEPS;
+    let mut group = c.benchmark_group("networks/gbac parts");
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+    let frames: Vec<u8> = (0..n * 210 * 160)
+        .map(|_| rng.random::<u8>() & 0x3f)
+        .collect();
+    let locations: Vec<[f32; 2]> = (0..n)
+        .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
+        .collect();
+    let retina = model.retina().clone();
+    let mut glimpses = vec![0.0f32; retina.output_len(n)];
+    group.bench_function("retina, 256 glimpses", |b| {
+        b.iter_custom(|iters| {
+            timed("part retina", iters, || {
+                retina
+                    .par_extract_into(&frames, &locations, &mut glimpses)
+                    .unwrap()
+            })
+        })
+    });
+    group.bench_function("glimpse CNN fwd + bwd", |b| {
+        b.iter_custom(|iters| {
+            timed("part cnn", iters, || {
+                let k =
+                    model
+                        .glimpse
+                        .forward_host(HostImages::F32(&glimpses), [n, 3, 40, 40], &device);
+                black_box(k.sum().backward());
+            })
+        })
+    });
+    let lstm_run = |lstm: &gbac::networks::lstm::FusedLstm, d_in: usize| {
+        let input = Tensor::<2>::from_data(
+            TensorData::new(
+                (0..n * d_in)
+                    .map(|i| ((i % 97) as f32 - 48.0) / 97.0)
+                    .collect::<Vec<_>>(),
+                [n, d_in],
+            ),
+            &device,
+        )
+        .require_grad();
+        let (h, _) = lstm.sequence(
+            input,
+            LstmState::zeros(MB_ENVS, 128, &device),
+            &vec![None; MB_STEPS],
+        );
+        h.sum().backward()
+    };
+    group.bench_function("action LSTM 128 steps fwd + bwd", |b| {
+        b.iter_custom(|iters| {
+            timed("part action lstm", iters, || {
+                black_box(lstm_run(&model.action_lstm, 384));
+            })
+        })
+    });
+    group.bench_function("location LSTM 128 steps fwd + bwd", |b| {
+        b.iter_custom(|iters| {
+            timed("part location lstm", iters, || {
+                black_box(lstm_run(&model.location.lstm, 640));
+            })
+        })
+    });
+    group.finish();
+}
+
+fn ms(key: &str) -> Option<f64> {
+    support::rate(key, 1).map(|r| 1e3 / r)
+}
+
+fn projected(rollout_ms: Option<f64>, minibatch_ms: Option<f64>) -> String {
+    match (rollout_ms, minibatch_ms) {
+        (Some(r), Some(m)) => format!("{:.0}", 1024.0 / ((128.0 * r + 16.0 * m) / 1e3)),
+        _ => "-".into(),
+    }
+}
+
+fn fmt_ms(v: Option<f64>) -> String {
+    v.map_or("-".into(), |v| format!("{v:.2}"))
+}
+
+fn main() {
+    let mut c = support::criterion();
+    let device = default_device().autodiff();
+    bench_model(
+        &mut c,
+        "gbac 3p x 40",
+        GbacConfig::atari(6).init(&device).unwrap(),
+    );
+    bench_model(
+        &mut c,
+        "ppo-lstm 210x160",
+        PpoLstmConfig::atari(6).init(&device).unwrap(),
+    );
+    bench_gbac_parts(&mut c);
+    c.final_summary();
+
+    println!(
+        "\nnetworks on {} (ms per call, medians)",
+        gbac::device::CpuBackend::default()
+    );
+    println!(
+        "| model | rollout step, 8 envs | minibatch 2x128 fwd+bwd+Adam | of which fwd+bwd | projected env-steps/s |"
+    );
+    println!("|---|---|---|---|---|");
+    for name in ["gbac 3p x 40", "ppo-lstm 210x160"] {
+        let (r, m, fb) = (
+            ms(&format!("{name} rollout")),
+            ms(&format!("{name} minibatch")),
+            ms(&format!("{name} fwd+bwd")),
+        );
+        println!(
+            "| {name} | {} | {} | {} | {} |",
+            fmt_ms(r),
+            fmt_ms(m),
+            fmt_ms(fb),
+            projected(r, m)
+        );
+    }
+    println!(
+        "\nGBAC minibatch, part by part (ms): retina {} | glimpse CNN fwd+bwd {} | action LSTM {} | location LSTM {} | Adam (minibatch - fwd+bwd) {}",
+        fmt_ms(ms("part retina")),
+        fmt_ms(ms("part cnn")),
+        fmt_ms(ms("part action lstm")),
+        fmt_ms(ms("part location lstm")),
+        match (ms("gbac 3p x 40 minibatch"), ms("gbac 3p x 40 fwd+bwd")) {
+            (Some(a), Some(b)) => format!("{:.2}", a - b),
+            _ => "-".into(),
+        }
+    );
+}
