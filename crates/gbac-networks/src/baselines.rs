@@ -14,7 +14,7 @@ use crate::agent::{
     Act, ActMode, ActionSpec, Agent, Evaluation, Frames, RecurrentState, SequenceBatch, check_len,
     device_of, keep_mask,
 };
-use crate::cnn::{Cnn, CnnConfig, HostImages, frame_conv_layout, glimpse_conv_layout};
+use crate::cnn::{Cnn, CnnConfig, ConvLayer, HostImages, frame_conv_layout, glimpse_conv_layout};
 use crate::heads::{ActorCritic, read_rows};
 use crate::lstm::{FusedLstm, LstmConfig, LstmState};
 use crate::summary::ModelSummary;
@@ -182,6 +182,9 @@ pub struct PpoConfig {
     /// Features out of the CNN's FC.
     #[config(default = 512)]
     pub hidden: usize,
+    /// Conv layers instead of [`frame_conv_layout`]'s choice (small native tasks).
+    #[config(default = "None")]
+    pub layers: Option<Vec<ConvLayer>>,
 }
 
 impl PpoConfig {
@@ -191,7 +194,9 @@ impl PpoConfig {
             self.frame_channels,
             self.frame_height,
             self.frame_width,
-            frame_conv_layout(self.frame_height, self.frame_width),
+            self.layers
+                .clone()
+                .unwrap_or_else(|| frame_conv_layout(self.frame_height, self.frame_width)),
             self.hidden,
         )
     }
@@ -352,6 +357,9 @@ pub struct PpoLstmConfig {
     /// LSTM hidden size.
     #[config(default = 128)]
     pub lstm_hidden: usize,
+    /// Conv layers instead of [`frame_conv_layout`]'s choice (small native tasks).
+    #[config(default = "None")]
+    pub layers: Option<Vec<ConvLayer>>,
 }
 
 impl PpoLstmConfig {
@@ -366,7 +374,9 @@ impl PpoLstmConfig {
             self.frame_channels,
             self.frame_height,
             self.frame_width,
-            frame_conv_layout(self.frame_height, self.frame_width),
+            self.layers
+                .clone()
+                .unwrap_or_else(|| frame_conv_layout(self.frame_height, self.frame_width)),
             self.hidden,
         )
     }

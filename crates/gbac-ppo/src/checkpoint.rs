@@ -1,0 +1,146 @@
+//! Checkpoints: one file holding the model, both optimisers' states, the counters and the
+//! config, written atomically (temp file, fsync, rename, fsync of the directory), so a crash
+//! at any moment leaves the previous checkpoint whole.
+
+use std::fs::{self, File};
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use burn::store::ModuleRecord;
+use burn::tensor::Bytes;
+use serde::{Deserialize, Serialize};
+
+use crate::{PpoError, TrainConfig};
+
+const MAGIC: &[u8; 8] = b"GBACCKPT";
+const VERSION: u32 = 1;
+
+/// What a checkpoint records besides the weights and optimiser states.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointMeta {
+    /// Updates done.
+    pub update: u64,
+    /// Environment steps done.
+    pub global_step: u64,
+    /// Episodes finished.
+    pub episodes: u64,
+    /// Returns of the last (up to) 100 episodes, oldest first.
+    pub recent_returns: Vec<f64>,
+    /// Lengths of those episodes.
+    pub recent_lengths: Vec<u64>,
+    /// Best 100-episode average so far.
+    pub best_avg_return: Option<f64>,
+    /// Seconds of training so far.
+    pub elapsed_s: f64,
+    /// The run's configuration.
+    pub config: TrainConfig,
+}
+
+/// A checkpoint's parts, in memory.
+pub struct Checkpoint {
+    /// Counters and config.
+    pub meta: CheckpointMeta,
+    /// The model's burnpack bytes.
+    pub model: Vec<u8>,
+    /// The main optimiser's state.
+    pub optim_main: Vec<u8>,
+    /// The location optimiser's state.
+    pub optim_location: Vec<u8>,
+}
+
+fn err(path: &Path, reason: impl Into<String>) -> PpoError {
+    PpoError::Checkpoint {
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    }
+}
+
+/// The model's record as bytes.
+pub fn model_bytes<M: Module + Clone>(model: &M) -> Result<Vec<u8>, String> {
+    let bytes = model
+        .clone()
+        .into_record()
+        .into_bytes()
+        .map_err(|e| format!("{e:?}"))?;
+    Ok(bytes.to_vec())
+}
+
+/// Load `bytes` (from [`model_bytes`]) into `model`.
+pub fn load_model_bytes<M: Module>(model: M, bytes: Vec<u8>) -> Result<M, String> {
+    let record =
+        ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| format!("{e:?}"))?;
+    model.try_load_record(record).map_err(|e| format!("{e:?}"))
+}
+
+impl Checkpoint {
+    /// Write atomically to `path`.
+    pub fn save(&self, path: &Path) -> Result<(), PpoError> {
+        let meta = serde_json::to_vec(&self.meta).map_err(|e| err(path, e.to_string()))?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let tmp: PathBuf = dir.join(format!(
+            ".{}.tmp",
+            path.file_name()
+                .map_or("checkpoint".into(), |n| n.to_string_lossy())
+        ));
+        {
+            let mut f = File::create(&tmp).map_err(PpoError::io(&tmp))?;
+            let mut write = |b: &[u8]| f.write_all(b).map_err(PpoError::io(&tmp));
+            write(MAGIC)?;
+            write(&VERSION.to_le_bytes())?;
+            for part in [&meta, &self.model, &self.optim_main, &self.optim_location] {
+                write(&(part.len() as u64).to_le_bytes())?;
+                write(part)?;
+            }
+            f.sync_all().map_err(PpoError::io(&tmp))?;
+        }
+        fs::rename(&tmp, path).map_err(PpoError::io(path))?;
+        if let Ok(d) = File::open(dir) {
+            let _ = d.sync_all();
+        }
+        Ok(())
+    }
+
+    /// Read a checkpoint written by [`save`](Self::save).
+    pub fn load(path: &Path) -> Result<Self, PpoError> {
+        let mut data = Vec::new();
+        File::open(path)
+            .and_then(|mut f| f.read_to_end(&mut data))
+            .map_err(PpoError::io(path))?;
+        if data.len() < 12 || &data[..8] != MAGIC {
+            return Err(err(path, "not a gbac checkpoint (bad magic)"));
+        }
+        let version = u32::from_le_bytes(data[8..12].try_into().expect("4 bytes"));
+        if version != VERSION {
+            return Err(err(
+                path,
+                format!("format version {version}, this gbac reads {VERSION}"),
+            ));
+        }
+        let mut at = 12;
+        let mut parts = Vec::new();
+        for _ in 0..4 {
+            let len = data
+                .get(at..at + 8)
+                .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")) as usize)
+                .ok_or_else(|| err(path, "truncated"))?;
+            at += 8;
+            let part = data
+                .get(at..at + len)
+                .ok_or_else(|| err(path, "truncated"))?;
+            parts.push(part.to_vec());
+            at += len;
+        }
+        let optim_location = parts.pop().expect("4 parts");
+        let optim_main = parts.pop().expect("4 parts");
+        let model = parts.pop().expect("4 parts");
+        let meta: CheckpointMeta = serde_json::from_slice(&parts.pop().expect("4 parts"))
+            .map_err(|e| err(path, format!("metadata: {e}")))?;
+        Ok(Self {
+            meta,
+            model,
+            optim_main,
+            optim_location,
+        })
+    }
+}

@@ -1,0 +1,189 @@
+//! PPO's hyperparameters (spec §5), one serialisable struct saved next to every run.
+
+use serde::{Deserialize, Serialize};
+
+use crate::PpoError;
+
+/// Everything the PPO update and the trainer need; [`TrainConfig::atari`] and
+/// [`TrainConfig::car_racing`] are the paper's settings.
+///
+/// ```
+/// let config = gbac_ppo::TrainConfig::atari();
+/// assert_eq!((config.num_envs, config.num_steps), (8, 128));
+/// assert_eq!(config.batch_size(), 1024);
+/// assert_eq!(config.envs_per_minibatch(), 2);
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Parallel environments.
+    pub num_envs: usize,
+    /// Steps per environment per rollout.
+    pub num_steps: usize,
+    /// Minibatches per epoch; each holds `num_envs / num_minibatches` whole env sequences.
+    pub num_minibatches: usize,
+    /// Epochs over each rollout.
+    pub update_epochs: usize,
+    /// Total environment steps (all envs together).
+    pub total_timesteps: u64,
+    /// Discount.
+    pub gamma: f64,
+    /// GAE lambda.
+    pub gae_lambda: f64,
+    /// Clip coefficient of the action policy's ratio (and of the value loss).
+    pub clip_coef: f64,
+    /// Clip coefficient of the location policy's ratio.
+    pub loc_clip_coef: f64,
+    /// Clip the value loss around the rollout's values.
+    pub clip_vloss: bool,
+    /// Entropy bonus of the action policy (the location policy gets none).
+    pub ent_coef: f64,
+    /// Value-loss coefficient.
+    pub vf_coef: f64,
+    /// Global gradient-norm clip over all parameters together.
+    pub max_grad_norm: f64,
+    /// Learning rate of the action, critic and glimpse parameters.
+    pub learning_rate: f64,
+    /// Learning rate of the location parameters.
+    pub loc_learning_rate: f64,
+    /// Anneal both learning rates linearly to 0 over the run.
+    pub anneal_lr: bool,
+    /// Normalise advantages per minibatch.
+    pub norm_adv: bool,
+    /// Stop an update's epochs early when the action policy's approximate KL exceeds this.
+    pub target_kl: Option<f64>,
+    /// Adam's epsilon.
+    pub adam_eps: f64,
+    /// Seed of everything: weights, envs, sampling, minibatch order.
+    pub seed: u64,
+    /// Quirks of the paper's code, all off by default (spec §5).
+    pub quirks: Quirks,
+}
+
+/// The paper code's behaviours that gbac does not follow by default, each reproducible.
+///
+/// The third, the detached locator input, belongs to the network:
+/// `GbacConfig::with_detach_locator_input(true)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Quirks {
+    /// One location ratio per minibatch, `exp(mean(log-ratio))`, instead of one per sample.
+    pub minibatch_mean_location_ratio: bool,
+    /// Restart every rollout's first glimpse at the centre instead of carrying the location.
+    pub location_reset_each_rollout: bool,
+}
+
+impl TrainConfig {
+    /// The paper's Atari setting: 8 x 128, 4 x 4, clip 0.1 / 0.2, entropy 0.01, LR 2.5e-4 /
+    /// 3e-5, 10M steps (set `total_timesteps` per game: Pong 15M, SpaceInvaders 20M).
+    pub fn atari() -> Self {
+        Self {
+            num_envs: 8,
+            num_steps: 128,
+            num_minibatches: 4,
+            update_epochs: 4,
+            total_timesteps: 10_000_000,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip_coef: 0.1,
+            loc_clip_coef: 0.2,
+            clip_vloss: true,
+            ent_coef: 0.01,
+            vf_coef: 0.5,
+            max_grad_norm: 0.5,
+            learning_rate: 2.5e-4,
+            loc_learning_rate: 3e-5,
+            anneal_lr: true,
+            norm_adv: true,
+            target_kl: None,
+            adam_eps: 1e-5,
+            seed: 1,
+            quirks: Quirks::default(),
+        }
+    }
+
+    /// The paper's CarRacing setting: 1 x 2048, 32 x 10, clip 0.2 / 0.2, no entropy bonus,
+    /// LR 3e-4 / 3e-5, 5M steps.
+    pub fn car_racing() -> Self {
+        Self {
+            num_envs: 1,
+            num_steps: 2048,
+            num_minibatches: 32,
+            update_epochs: 10,
+            total_timesteps: 5_000_000,
+            clip_coef: 0.2,
+            ent_coef: 0.0,
+            learning_rate: 3e-4,
+            ..Self::atari()
+        }
+    }
+
+    /// Samples per rollout, `num_envs * num_steps`.
+    pub fn batch_size(&self) -> usize {
+        self.num_envs * self.num_steps
+    }
+
+    /// Envs per minibatch.
+    pub fn envs_per_minibatch(&self) -> usize {
+        self.num_envs / self.num_minibatches.max(1)
+    }
+
+    /// Updates in the run.
+    pub fn num_updates(&self) -> u64 {
+        self.total_timesteps / self.batch_size().max(1) as u64
+    }
+
+    /// Check that the settings make sense together.
+    ///
+    /// ```
+    /// let mut config = gbac_ppo::TrainConfig::atari();
+    /// config.num_minibatches = 3;
+    /// let err = config.validate().unwrap_err().to_string();
+    /// assert!(err.contains("num_envs (8) must be a multiple of num_minibatches (3)"), "{err}");
+    /// ```
+    pub fn validate(&self) -> Result<(), PpoError> {
+        let bad = |msg: String| Err(PpoError::Config(msg));
+        if self.num_envs == 0
+            || self.num_steps == 0
+            || self.num_minibatches == 0
+            || self.update_epochs == 0
+        {
+            return bad(
+                "num_envs, num_steps, num_minibatches and update_epochs must be positive".into(),
+            );
+        }
+        if !self.num_envs.is_multiple_of(self.num_minibatches) {
+            return bad(format!(
+                "num_envs ({}) must be a multiple of num_minibatches ({}): recurrent minibatches hold whole env sequences; CarRacing's single env needs its own split",
+                self.num_envs, self.num_minibatches
+            ));
+        }
+        if self.num_updates() == 0 {
+            return bad(format!(
+                "total_timesteps ({}) is smaller than one rollout ({} x {} = {})",
+                self.total_timesteps,
+                self.num_envs,
+                self.num_steps,
+                self.batch_size()
+            ));
+        }
+        for (name, v) in [("gamma", self.gamma), ("gae_lambda", self.gae_lambda)] {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(format!("{name} must be in [0, 1], got {v}"));
+            }
+        }
+        for (name, v) in [
+            ("clip_coef", self.clip_coef),
+            ("loc_clip_coef", self.loc_clip_coef),
+            ("learning_rate", self.learning_rate),
+            ("loc_learning_rate", self.loc_learning_rate),
+            ("max_grad_norm", self.max_grad_norm),
+            ("adam_eps", self.adam_eps),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return bad(format!("{name} must be positive, got {v}"));
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,149 @@
+//! Per-update metrics with CleanRL's names, appended to `metrics.jsonl` as they come, and
+//! finished episodes to `episodes.jsonl`.
+
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::PpoError;
+use crate::update::UpdateStats;
+
+/// One update's line of `metrics.jsonl`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// Update index (1-based).
+    pub update: u64,
+    /// Environment steps so far.
+    pub global_step: u64,
+    /// Mean return of the episodes that finished during this update.
+    #[serde(rename = "charts/episodic_return")]
+    pub episodic_return: Option<f64>,
+    /// Mean length of those episodes.
+    #[serde(rename = "charts/episodic_length")]
+    pub episodic_length: Option<f64>,
+    /// Mean return of the last 100 episodes.
+    #[serde(rename = "charts/avg_return_last_100")]
+    pub avg_return_last_100: Option<f64>,
+    /// Environment steps per second since the run (or resume) began.
+    #[serde(rename = "charts/SPS")]
+    pub sps: f64,
+    /// The action learning rate of this update.
+    #[serde(rename = "charts/learning_rate")]
+    pub learning_rate: f64,
+    /// Value loss.
+    #[serde(rename = "losses/value_loss")]
+    pub value_loss: f64,
+    /// Action policy loss.
+    #[serde(rename = "losses/policy_loss")]
+    pub policy_loss: f64,
+    /// Location policy loss.
+    #[serde(rename = "losses/loc_loss")]
+    pub loc_loss: f64,
+    /// Action entropy.
+    #[serde(rename = "losses/action_entropy")]
+    pub action_entropy: f64,
+    /// Location entropy.
+    #[serde(rename = "losses/loc_entropy")]
+    pub loc_entropy: f64,
+    /// Action approximate KL.
+    #[serde(rename = "losses/action_approx_kl")]
+    pub action_approx_kl: f64,
+    /// Location approximate KL.
+    #[serde(rename = "losses/loc_approx_kl")]
+    pub loc_approx_kl: f64,
+    /// Action clip fraction.
+    #[serde(rename = "losses/action_clipfrac")]
+    pub action_clipfrac: f64,
+    /// Location clip fraction.
+    #[serde(rename = "losses/loc_clipfrac")]
+    pub loc_clipfrac: f64,
+    /// Explained variance of the values over the rollout's returns.
+    #[serde(rename = "losses/explained_variance")]
+    pub explained_variance: f64,
+    /// Global gradient norm before clipping (mean over minibatches).
+    #[serde(rename = "losses/grad_norm")]
+    pub grad_norm: f64,
+}
+
+impl Metrics {
+    pub(crate) fn from_stats(update: u64, global_step: u64, s: &UpdateStats) -> Self {
+        Self {
+            update,
+            global_step,
+            episodic_return: None,
+            episodic_length: None,
+            avg_return_last_100: None,
+            sps: 0.0,
+            learning_rate: 0.0,
+            value_loss: s.value_loss,
+            policy_loss: s.policy_loss,
+            loc_loss: s.loc_loss,
+            action_entropy: s.action_entropy,
+            loc_entropy: s.loc_entropy,
+            action_approx_kl: s.action_approx_kl,
+            loc_approx_kl: s.loc_approx_kl,
+            action_clipfrac: s.action_clipfrac,
+            loc_clipfrac: s.loc_clipfrac,
+            explained_variance: 0.0,
+            grad_norm: s.grad_norm,
+        }
+    }
+}
+
+/// One finished episode's line of `episodes.jsonl`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRecord {
+    /// Environment steps when it finished.
+    pub global_step: u64,
+    /// Its return (the whole game's, from the episode statistics wrapper).
+    pub episodic_return: f64,
+    /// Its length.
+    pub episodic_length: u64,
+}
+
+/// An append-only JSON-lines file, flushed after every line so a crash loses nothing written.
+pub(crate) struct JsonLines {
+    out: BufWriter<File>,
+    path: std::path::PathBuf,
+}
+
+impl JsonLines {
+    pub(crate) fn append(path: &Path) -> Result<Self, PpoError> {
+        let f = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(PpoError::io(path))?;
+        Ok(Self {
+            out: BufWriter::new(f),
+            path: path.to_path_buf(),
+        })
+    }
+
+    pub(crate) fn write<T: Serialize>(&mut self, value: &T) -> Result<(), PpoError> {
+        let line = serde_json::to_string(value).expect("metrics serialise");
+        writeln!(self.out, "{line}")
+            .and_then(|()| self.out.flush())
+            .map_err(PpoError::io(&self.path))
+    }
+}
+
+/// Explained variance `1 - Var(returns - values) / Var(returns)` (NaN when returns are constant).
+pub fn explained_variance(values: &[f32], returns: &[f32]) -> f64 {
+    let var = |x: &mut dyn Iterator<Item = f64>| {
+        let v: Vec<f64> = x.collect();
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        v.iter().map(|a| (a - m).powi(2)).sum::<f64>() / v.len() as f64
+    };
+    let var_y = var(&mut returns.iter().map(|&r| f64::from(r)));
+    if var_y == 0.0 {
+        return f64::NAN;
+    }
+    let var_d = var(&mut returns
+        .iter()
+        .zip(values)
+        .map(|(&r, &v)| f64::from(r) - f64::from(v)));
+    1.0 - var_d / var_y
+}

@@ -1,0 +1,585 @@
+//! The trainer: rollouts on a [`VecEnv`], GAE, the PPO update, metrics, progress and
+//! checkpoints, for any [`Agent`].
+
+use std::collections::VecDeque;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use gbac_envs::VecEnv;
+use gbac_networks::{ActMode, Actions, Agent, Frames, RecurrentState};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand::rngs::Xoshiro256PlusPlus;
+
+use crate::checkpoint::{Checkpoint, CheckpointMeta, load_model_bytes, model_bytes};
+use crate::metrics::{EpisodeRecord, JsonLines, Metrics, explained_variance};
+use crate::rollout::Rollout;
+use crate::update::{Optimizers, ppo_update};
+use crate::{PpoError, TrainConfig, gae};
+
+/// How the trainer reports progress.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ProgressMode {
+    /// A progress bar on a terminal, plain lines otherwise.
+    #[default]
+    Auto,
+    /// Plain lines on stderr (one per update at most every 5 s, and the last).
+    Lines,
+    /// Nothing.
+    Silent,
+}
+
+/// How a call to [`Trainer::train`] ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainSummary {
+    /// Updates done in total.
+    pub updates: u64,
+    /// Environment steps done in total.
+    pub global_step: u64,
+    /// Episodes finished in total.
+    pub episodes: u64,
+    /// Mean return of the last 100 episodes.
+    pub avg_return_last_100: Option<f64>,
+    /// Best such mean during the run.
+    pub best_avg_return: Option<f64>,
+    /// Whether a stop request ended it early.
+    pub interrupted: bool,
+}
+
+/// The files of a run directory.
+#[derive(Debug, Clone)]
+pub struct RunDir {
+    root: PathBuf,
+}
+
+impl RunDir {
+    /// The directory.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+    /// `config.json`: the training configuration.
+    pub fn config(&self) -> PathBuf {
+        self.root.join("config.json")
+    }
+    /// `metrics.jsonl`: one line per update.
+    pub fn metrics(&self) -> PathBuf {
+        self.root.join("metrics.jsonl")
+    }
+    /// `episodes.jsonl`: one line per finished episode.
+    pub fn episodes(&self) -> PathBuf {
+        self.root.join("episodes.jsonl")
+    }
+    /// `latest.ckpt`: the last update's checkpoint.
+    pub fn latest(&self) -> PathBuf {
+        self.root.join("latest.ckpt")
+    }
+    /// `best.ckpt`: the checkpoint with the best 100-episode average return.
+    pub fn best(&self) -> PathBuf {
+        self.root.join("best.ckpt")
+    }
+}
+
+/// Trains an [`Agent`] with PPO on a [`VecEnv`] (see the [crate docs](crate)).
+pub struct Trainer<A: Agent + Clone, V: VecEnv> {
+    config: TrainConfig,
+    model: A,
+    optimizers: Optimizers,
+    envs: V,
+    frame_len: usize,
+    obs: Vec<u8>,
+    starts: Vec<bool>,
+    state: RecurrentState,
+    update: u64,
+    global_step: u64,
+    episodes: u64,
+    recent: VecDeque<(f64, u64)>,
+    best_avg: Option<f64>,
+    elapsed_before: f64,
+    run: Option<(RunDir, JsonLines, JsonLines)>,
+    stop: Arc<AtomicBool>,
+    progress: ProgressMode,
+    checkpoint_every: u64,
+}
+
+fn to_env_actions(actions: &Actions) -> gbac_envs::Actions {
+    match actions {
+        Actions::Discrete(a) => {
+            gbac_envs::Actions::Discrete(a.iter().map(|&x| x as usize).collect())
+        }
+        Actions::Continuous { values, dims } => gbac_envs::Actions::Continuous {
+            dim: *dims,
+            values: values.clone(),
+        },
+    }
+}
+
+fn update_rng(seed: u64, update: u64) -> Xoshiro256PlusPlus {
+    Xoshiro256PlusPlus::seed_from_u64(
+        seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ update.wrapping_add(1),
+    )
+}
+
+impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
+    /// A trainer for `model` (on an autodiff device) and `envs`, which it resets with
+    /// `config.seed`.
+    ///
+    /// # Errors
+    /// An invalid config, envs whose count or frames do not match the config and the model,
+    /// or a failing reset.
+    pub fn new(model: A, mut envs: V, config: TrainConfig) -> Result<Self, PpoError> {
+        config.validate()?;
+        if envs.num_envs() != config.num_envs {
+            return Err(PpoError::Config(format!(
+                "the config asks for {} envs, the VecEnv has {}",
+                config.num_envs,
+                envs.num_envs()
+            )));
+        }
+        let spec = envs.observation_spec();
+        let frame = model.frame_shape();
+        let frame_len = frame.channels * frame.height * frame.width;
+        if spec.len() != frame_len {
+            return Err(PpoError::Config(format!(
+                "the envs' frames are {spec:?}, the model reads {}x{}x{}",
+                frame.channels, frame.height, frame.width
+            )));
+        }
+        let obs = envs.reset(config.seed)?.to_vec();
+        let n = config.num_envs;
+        Ok(Self {
+            optimizers: Optimizers::new(&model, &config),
+            state: model.valid().initial_state(n),
+            model,
+            envs,
+            frame_len,
+            obs,
+            starts: vec![true; n],
+            update: 0,
+            global_step: 0,
+            episodes: 0,
+            recent: VecDeque::with_capacity(100),
+            best_avg: None,
+            elapsed_before: 0.0,
+            run: None,
+            stop: Arc::new(AtomicBool::new(false)),
+            progress: ProgressMode::Auto,
+            checkpoint_every: 1,
+            config,
+        })
+    }
+
+    /// Record the run in `dir` (created if missing): `config.json`, `metrics.jsonl`,
+    /// `episodes.jsonl`, `latest.ckpt` and `best.ckpt`.
+    pub fn with_run_dir(mut self, dir: impl AsRef<Path>) -> Result<Self, PpoError> {
+        let run = RunDir {
+            root: dir.as_ref().to_path_buf(),
+        };
+        std::fs::create_dir_all(run.root()).map_err(PpoError::io(run.root()))?;
+        let json = serde_json::to_string_pretty(&self.config).expect("config serialises");
+        std::fs::write(run.config(), json).map_err(PpoError::io(run.config()))?;
+        let metrics = JsonLines::append(&run.metrics())?;
+        let episodes = JsonLines::append(&run.episodes())?;
+        self.run = Some((run, metrics, episodes));
+        Ok(self)
+    }
+
+    /// Continue the run saved in `dir` (its `latest.ckpt`): model, optimiser states,
+    /// counters, episode history and config. `model` must have the run's architecture.
+    ///
+    /// Environment state is not part of a checkpoint: the envs restart with seeds derived
+    /// from the run's seed and the update count, and the recurrent state starts at zero.
+    pub fn resume(dir: impl AsRef<Path>, model: A, envs: V) -> Result<Self, PpoError> {
+        let run = RunDir {
+            root: dir.as_ref().to_path_buf(),
+        };
+        let ckpt = Checkpoint::load(&run.latest())?;
+        let bad = |reason: String| PpoError::Checkpoint {
+            path: run.latest(),
+            reason,
+        };
+        let model = load_model_bytes(model, ckpt.model).map_err(|e| bad(format!("model: {e}")))?;
+        let mut trainer = Self::new(model, envs, ckpt.meta.config.clone())?;
+        let main = trainer.optimizers.main.clone();
+        trainer.optimizers.main = main
+            .from_bytes(burn::tensor::Bytes::from_bytes_vec(ckpt.optim_main))
+            .map_err(|e| bad(format!("optimiser: {e:?}")))?;
+        let loc = trainer.optimizers.location.clone();
+        trainer.optimizers.location = loc
+            .from_bytes(burn::tensor::Bytes::from_bytes_vec(ckpt.optim_location))
+            .map_err(|e| bad(format!("location optimiser: {e:?}")))?;
+        let m = ckpt.meta;
+        trainer.update = m.update;
+        trainer.global_step = m.global_step;
+        trainer.episodes = m.episodes;
+        trainer.recent = m.recent_returns.into_iter().zip(m.recent_lengths).collect();
+        trainer.best_avg = m.best_avg_return;
+        trainer.elapsed_before = m.elapsed_s;
+        let seed = trainer
+            .config
+            .seed
+            .wrapping_add(m.update.wrapping_mul(trainer.config.num_envs as u64));
+        trainer.obs = trainer.envs.reset(seed)?.to_vec();
+        trainer.with_run_dir(run.root)
+    }
+
+    /// Report progress this way (default [`ProgressMode::Auto`]).
+    pub fn with_progress(mut self, mode: ProgressMode) -> Self {
+        self.progress = mode;
+        self
+    }
+
+    /// Write `latest.ckpt` every `n` updates (default 1) and at the end.
+    pub fn with_checkpoint_every(mut self, n: u64) -> Self {
+        self.checkpoint_every = n.max(1);
+        self
+    }
+
+    /// A flag that, once set (e.g. from a Ctrl-C handler), ends [`train`](Self::train) after
+    /// the current update with a checkpoint.
+    pub fn stop_handle(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.stop)
+    }
+
+    /// The model being trained.
+    pub fn model(&self) -> &A {
+        &self.model
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &TrainConfig {
+        &self.config
+    }
+
+    /// Updates done.
+    pub fn updates_done(&self) -> u64 {
+        self.update
+    }
+
+    /// The run directory, if any.
+    pub fn run_dir(&self) -> Option<&RunDir> {
+        self.run.as_ref().map(|(r, ..)| r)
+    }
+
+    /// Mean return of the last 100 episodes.
+    pub fn avg_return_last_100(&self) -> Option<f64> {
+        (!self.recent.is_empty())
+            .then(|| self.recent.iter().map(|r| r.0).sum::<f64>() / self.recent.len() as f64)
+    }
+
+    /// Train to `config.total_timesteps`.
+    pub fn train(&mut self) -> Result<TrainSummary, PpoError> {
+        let total = self.config.num_updates();
+        self.train_until(total)
+    }
+
+    /// Train until `updates` updates are done in total (or a stop request).
+    pub fn train_until(&mut self, updates: u64) -> Result<TrainSummary, PpoError> {
+        let start = Instant::now();
+        let steps_at_start = self.global_step;
+        let bar = self.progress_bar();
+        let mut last_line = Instant::now();
+        let mut interrupted = false;
+        while self.update < updates.min(self.config.num_updates()) {
+            if self.stop.load(Ordering::SeqCst) {
+                interrupted = true;
+                break;
+            }
+            let metrics = self.step_update(start, steps_at_start)?;
+            if let Some(bar) = &bar {
+                bar.set_position(self.global_step);
+                bar.set_message(format!(
+                    "update {} | avg100 {}",
+                    self.update,
+                    metrics
+                        .avg_return_last_100
+                        .map_or("-".into(), |v| format!("{v:.2}"))
+                ));
+            } else if (self.progress == ProgressMode::Lines
+                || (self.progress == ProgressMode::Auto && !std::io::stderr().is_terminal()))
+                && (last_line.elapsed().as_secs_f64() >= 5.0 || self.update == updates)
+            {
+                last_line = Instant::now();
+                eprintln!(
+                    "update {}/{} | steps {} | {:.0} steps/s | avg100 {}",
+                    self.update,
+                    self.config.num_updates(),
+                    self.global_step,
+                    metrics.sps,
+                    metrics
+                        .avg_return_last_100
+                        .map_or("-".into(), |v| format!("{v:.2}"))
+                );
+            }
+            let last = self.update == updates;
+            if self.update.is_multiple_of(self.checkpoint_every)
+                || last
+                || self.stop.load(Ordering::SeqCst)
+            {
+                self.save_latest(start)?;
+            }
+        }
+        if interrupted {
+            self.save_latest(start)?;
+        }
+        if let Some(bar) = bar {
+            bar.finish();
+        }
+        self.elapsed_before += start.elapsed().as_secs_f64();
+        Ok(TrainSummary {
+            updates: self.update,
+            global_step: self.global_step,
+            episodes: self.episodes,
+            avg_return_last_100: self.avg_return_last_100(),
+            best_avg_return: self.best_avg,
+            interrupted,
+        })
+    }
+
+    fn progress_bar(&self) -> Option<ProgressBar> {
+        let want = match self.progress {
+            ProgressMode::Auto => std::io::stderr().is_terminal(),
+            _ => false,
+        };
+        want.then(|| {
+            let bar = ProgressBar::new(self.config.num_updates() * self.config.batch_size() as u64);
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{bar:30} {pos}/{len} steps | {per_sec} | ETA {eta} | {msg}",
+                )
+                .expect("valid template"),
+            );
+            bar.set_position(self.global_step);
+            bar
+        })
+    }
+
+    fn meta(&self, started: Instant) -> CheckpointMeta {
+        CheckpointMeta {
+            update: self.update,
+            global_step: self.global_step,
+            episodes: self.episodes,
+            recent_returns: self.recent.iter().map(|r| r.0).collect(),
+            recent_lengths: self.recent.iter().map(|r| r.1).collect(),
+            best_avg_return: self.best_avg,
+            elapsed_s: self.elapsed_before + started.elapsed().as_secs_f64(),
+            config: self.config.clone(),
+        }
+    }
+
+    fn checkpoint(&self, started: Instant) -> Result<Checkpoint, PpoError> {
+        let path = self.run_dir().map_or(PathBuf::from("."), |r| r.latest());
+        let bad = |reason: String| PpoError::Checkpoint {
+            path: path.clone(),
+            reason,
+        };
+        Ok(Checkpoint {
+            meta: self.meta(started),
+            model: model_bytes(&self.model).map_err(bad)?,
+            optim_main: self
+                .optimizers
+                .main
+                .into_bytes()
+                .map_err(|e| bad(format!("{e:?}")))?
+                .to_vec(),
+            optim_location: self
+                .optimizers
+                .location
+                .into_bytes()
+                .map_err(|e| bad(format!("{e:?}")))?
+                .to_vec(),
+        })
+    }
+
+    fn save_latest(&self, started: Instant) -> Result<(), PpoError> {
+        if let Some((run, ..)) = &self.run {
+            self.checkpoint(started)?.save(&run.latest())?;
+        }
+        Ok(())
+    }
+
+    /// One rollout and one update.
+    fn step_update(&mut self, started: Instant, steps_at_start: u64) -> Result<Metrics, PpoError> {
+        let config = self.config.clone();
+        let update = self.update + 1;
+        let num_updates = config.num_updates();
+        let lr_frac = if config.anneal_lr {
+            1.0 - (update - 1) as f64 / num_updates as f64
+        } else {
+            1.0
+        };
+        let mut rng = update_rng(config.seed, update);
+        let (rollout, finished) = self.rollout(&mut rng)?;
+        let (model, stats) = ppo_update(
+            self.model.clone(),
+            &mut self.optimizers,
+            &rollout,
+            &config,
+            lr_frac,
+            update,
+            &mut rng,
+        )?;
+        self.model = model;
+        self.update = update;
+        let mut metrics = Metrics::from_stats(update, self.global_step, &stats);
+        if !finished.is_empty() {
+            let n = finished.len() as f64;
+            metrics.episodic_return =
+                Some(finished.iter().map(|e| e.episodic_return).sum::<f64>() / n);
+            metrics.episodic_length = Some(
+                finished
+                    .iter()
+                    .map(|e| e.episodic_length as f64)
+                    .sum::<f64>()
+                    / n,
+            );
+        }
+        metrics.avg_return_last_100 = self.avg_return_last_100();
+        metrics.sps =
+            (self.global_step - steps_at_start) as f64 / started.elapsed().as_secs_f64().max(1e-9);
+        metrics.learning_rate = config.learning_rate * lr_frac;
+        metrics.explained_variance = explained_variance(&rollout.values, &rollout.returns);
+        let improved = match (metrics.avg_return_last_100, self.best_avg) {
+            (Some(avg), Some(best)) => avg > best,
+            (Some(_), None) => true,
+            _ => false,
+        };
+        if improved {
+            self.best_avg = metrics.avg_return_last_100;
+        }
+        if let Some((run, lines, episodes)) = &mut self.run {
+            for e in &finished {
+                episodes.write(e)?;
+            }
+            lines.write(&metrics)?;
+            if improved {
+                let path = run.best();
+                self.checkpoint(started)?.save(&path)?;
+            }
+        }
+        Ok(metrics)
+    }
+
+    /// Collect one rollout, compute GAE, and return it with the episodes that finished.
+    fn rollout(
+        &mut self,
+        rng: &mut Xoshiro256PlusPlus,
+    ) -> Result<(Rollout, Vec<EpisodeRecord>), PpoError> {
+        let (n, t_max) = (self.config.num_envs, self.config.num_steps);
+        let valid = self.model.valid();
+        if self.config.quirks.location_reset_each_rollout {
+            self.state.location.iter_mut().for_each(|l| *l = [0.0, 0.0]);
+        }
+        let mut r = Rollout {
+            num_steps: t_max,
+            num_envs: n,
+            frame_len: self.frame_len,
+            frames: Vec::with_capacity(t_max * n * self.frame_len),
+            starts: Vec::with_capacity(t_max * n),
+            actions: match valid.action_spec() {
+                gbac_networks::ActionSpec::Discrete(_) => Actions::Discrete(Vec::new()),
+                gbac_networks::ActionSpec::Continuous(d) => Actions::Continuous {
+                    values: Vec::new(),
+                    dims: d,
+                },
+            },
+            log_probs: Vec::new(),
+            values: Vec::new(),
+            rewards: Vec::new(),
+            glimpse_locations: Vec::new(),
+            locations: Vec::new(),
+            location_log_probs: Vec::new(),
+            initial_state: self.state.clone(),
+            advantages: Vec::new(),
+            returns: Vec::new(),
+        };
+        let mut finished = Vec::new();
+        for _ in 0..t_max {
+            r.frames.extend_from_slice(&self.obs);
+            r.starts.extend_from_slice(&self.starts);
+            let act = valid.act(
+                Frames::U8(&self.obs),
+                &self.starts,
+                &self.state,
+                ActMode::Sample,
+                rng,
+            )?;
+            let env_actions = to_env_actions(&act.actions);
+            match (&mut r.actions, &act.actions) {
+                (Actions::Discrete(all), Actions::Discrete(a)) => all.extend_from_slice(a),
+                (Actions::Continuous { values: all, .. }, Actions::Continuous { values, .. }) => {
+                    all.extend_from_slice(values)
+                }
+                _ => unreachable!("the model's action kind does not change"),
+            }
+            r.log_probs.extend_from_slice(&act.action_log_probs);
+            r.values.extend_from_slice(&act.values);
+            if let Some(g) = &act.glimpse_locations {
+                r.glimpse_locations.extend_from_slice(g);
+            }
+            if let (Some(l), Some(lp)) = (&act.locations, &act.location_log_probs) {
+                r.locations.extend_from_slice(l);
+                r.location_log_probs.extend_from_slice(lp);
+            }
+            let step = self.envs.step(&env_actions)?;
+            self.global_step += n as u64;
+            let mut rewards = step.rewards.to_vec();
+            // Truncation: bootstrap from the final observation's value (the return is cut
+            // only on termination; the recursion is cut on both by the next start flag).
+            let truncated: Vec<usize> = (0..n)
+                .filter(|&i| step.truncated[i] && !step.terminated[i])
+                .collect();
+            let mut finals = Vec::with_capacity(truncated.len() * self.frame_len);
+            for &i in &truncated {
+                finals.extend_from_slice(
+                    step.final_observation(i)
+                        .expect("a truncated env keeps its final frame"),
+                );
+            }
+            for info in step.infos {
+                if let Some(e) = info.episode {
+                    finished.push(EpisodeRecord {
+                        global_step: self.global_step,
+                        episodic_return: e.episode_return,
+                        episodic_length: e.length,
+                    });
+                }
+            }
+            let dones: Vec<bool> = (0..n).map(|i| step.done(i)).collect();
+            self.obs.copy_from_slice(step.observations);
+            if !truncated.is_empty() {
+                let sub = act.state.select(&truncated);
+                let v = valid.value(Frames::U8(&finals), &vec![false; truncated.len()], &sub)?;
+                for (k, &i) in truncated.iter().enumerate() {
+                    rewards[i] += (self.config.gamma * f64::from(v[k])) as f32;
+                }
+            }
+            r.rewards.extend_from_slice(&rewards);
+            self.starts = dones;
+            self.state = act.state;
+        }
+        for e in &finished {
+            self.episodes += 1;
+            if self.recent.len() == 100 {
+                self.recent.pop_front();
+            }
+            self.recent
+                .push_back((e.episodic_return, e.episodic_length));
+        }
+        let next_value = valid.value(Frames::U8(&self.obs), &self.starts, &self.state)?;
+        let (adv, ret) = gae(
+            &r.rewards,
+            &r.values,
+            &r.starts,
+            &next_value,
+            &self.starts,
+            self.config.gamma,
+            self.config.gae_lambda,
+        );
+        r.advantages = adv;
+        r.returns = ret;
+        Ok((r, finished))
+    }
+}
