@@ -7,7 +7,23 @@ use burn::optim::GradientsParams;
 use burn::tensor::Tensor;
 
 /// The L2 norm of all of `module`'s gradients in `grads` together.
+///
+/// ```
+/// use burn::module::Param;
+/// use burn::tensor::{Device, Tensor};
+///
+/// let device = Device::flex().autodiff();
+/// let w = Param::from_tensor(Tensor::<1>::from_floats([1.0, 2.0], &device));
+/// let loss = w.val().mul_scalar(3.0).sum(); // d/dw = [3, 3]
+/// let grads = burn::optim::GradientsParams::from_grads(loss.backward(), &w);
+/// let norm = gbac_ppo::grads::global_grad_norm(&w, &grads);
+/// assert!((norm - 18f64.sqrt()).abs() < 1e-6);
+/// ```
 pub fn global_grad_norm<M: Module>(module: &M, grads: &GradientsParams) -> f64 {
+    sum_squares(module, grads).sqrt()
+}
+
+fn sum_squares<M: Module>(module: &M, grads: &GradientsParams) -> f64 {
     struct SumSquares<'a> {
         grads: &'a GradientsParams,
         total: Option<Tensor<1>>,
@@ -45,17 +61,24 @@ pub fn scale_grads<M: Module>(module: &M, grads: &mut GradientsParams, factor: f
     module.visit(&mut Scale { grads, factor });
 }
 
-/// Clip the global gradient norm to `max_norm` as PyTorch does (`max_norm / (norm + 1e-6)`,
-/// applied only when below 1); returns the norm before clipping.
+/// Clip the global norm of `module`'s gradients, split over several sets, to `max_norm` as
+/// PyTorch's `clip_grad_norm_` does (scale by `max_norm / (norm + 1e-6)` when that is below
+/// 1); returns the norm before clipping.
 pub fn clip_global_grad_norm<M: Module>(
     module: &M,
-    grads: &mut GradientsParams,
+    sets: &mut [&mut GradientsParams],
     max_norm: f64,
 ) -> f64 {
-    let norm = global_grad_norm(module, grads);
+    let norm = sets
+        .iter()
+        .map(|g| sum_squares(module, g))
+        .sum::<f64>()
+        .sqrt();
     let coef = max_norm / (norm + 1e-6);
     if coef < 1.0 {
-        scale_grads(module, grads, coef);
+        for g in sets.iter_mut() {
+            scale_grads(module, g, coef);
+        }
     }
     norm
 }

@@ -51,35 +51,20 @@ impl Optimizers {
         loc_lr: f64,
         max_grad_norm: f64,
     ) -> (A, f64) {
-        let mut grads = GradientsParams::from_grads(loss.backward(), &model);
-        let norm = clip_global_grad_norm(&model, &mut grads, max_grad_norm);
+        let mut raw = loss.backward();
+        let mut location = GradientsParams::from_params(&mut raw, &model, &self.location_ids);
+        let mut main = GradientsParams::from_module(&mut raw, &model);
+        let norm = clip_global_grad_norm(&model, &mut [&mut main, &mut location], max_grad_norm);
         if !norm.is_finite() {
             return (model, norm);
         }
-        let mut location = GradientsParams::new();
-        for &id in &self.location_ids {
-            move_grad(&mut grads, &mut location, id);
-        }
-        let model = self.main.step(lr, model, grads);
+        let model = self.main.step(lr, model, main);
         let model = if location.is_empty() {
             model
         } else {
             self.location.step(loc_lr, model, location)
         };
         (model, norm)
-    }
-}
-
-/// Move a parameter's gradient between sets, whatever its rank.
-fn move_grad(from: &mut GradientsParams, to: &mut GradientsParams, id: ParamId) {
-    if let Some(g) = from.remove::<1>(id) {
-        to.register(id, g);
-    } else if let Some(g) = from.remove::<2>(id) {
-        to.register(id, g);
-    } else if let Some(g) = from.remove::<3>(id) {
-        to.register(id, g);
-    } else if let Some(g) = from.remove::<4>(id) {
-        to.register(id, g);
     }
 }
 

@@ -1,0 +1,190 @@
+//! The update moves both policies the way the advantages say, and the paper code's
+//! minibatch-mean location ratio exists as an option.
+
+use burn::module::Module;
+use burn::tensor::Device;
+use gbac_networks::{ActMode, ActionSpec, Actions, Agent, Frames, Gbac, GbacConfig};
+use gbac_ppo::{Optimizers, Rollout, TrainConfig, ppo_update};
+use rand::SeedableRng;
+use rand::rngs::Xoshiro256PlusPlus;
+
+fn model(device: &Device) -> Gbac {
+    GbacConfig::new(1, 24, 24, 6, 2, ActionSpec::Discrete(3))
+        .with_h_g(16)
+        .with_h_l(8)
+        .with_lstm_hidden(8)
+        .with_locator_hidden(8)
+        .init(device)
+        .unwrap()
+}
+
+/// A rollout on blank frames whose advantage is `+1` where the sampled location's row is
+/// above the mean and where action 2 was taken, `-1` elsewhere.
+fn rollout(model: &Gbac, envs: usize, steps: usize) -> Rollout {
+    let valid = model.valid();
+    let frame_len = 24 * 24;
+    let frames = vec![0u8; envs * frame_len];
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+    let initial = valid.initial_state(envs);
+    let mut state = initial.clone();
+    let mut r = Rollout {
+        num_steps: steps,
+        num_envs: envs,
+        frame_len,
+        frames: Vec::new(),
+        starts: Vec::new(),
+        actions: Actions::Discrete(Vec::new()),
+        log_probs: Vec::new(),
+        values: Vec::new(),
+        rewards: Vec::new(),
+        glimpse_locations: Vec::new(),
+        locations: Vec::new(),
+        location_log_probs: Vec::new(),
+        initial_state: initial,
+        advantages: Vec::new(),
+        returns: Vec::new(),
+    };
+    let mut loc_adv = Vec::new();
+    let mut act_adv = Vec::new();
+    for t in 0..steps {
+        let starts = vec![t == 0; envs];
+        let greedy = valid
+            .act(
+                Frames::U8(&frames),
+                &starts,
+                &state,
+                ActMode::Greedy,
+                &mut rng,
+            )
+            .unwrap();
+        let act = valid
+            .act(
+                Frames::U8(&frames),
+                &starts,
+                &state,
+                ActMode::Sample,
+                &mut rng,
+            )
+            .unwrap();
+        let mu = greedy.locations.unwrap();
+        let chosen = act.locations.clone().unwrap();
+        loc_adv.extend(
+            chosen
+                .iter()
+                .zip(&mu)
+                .map(|(l, m)| if l[0] > m[0] { 1.0f32 } else { -1.0 }),
+        );
+        if let Actions::Discrete(a) = &act.actions {
+            act_adv.extend(a.iter().map(|&x| if x == 2 { 1.0f32 } else { -1.0 }));
+        }
+        r.frames.extend_from_slice(&frames);
+        r.starts.extend_from_slice(&starts);
+        if let (Actions::Discrete(all), Actions::Discrete(a)) = (&mut r.actions, &act.actions) {
+            all.extend_from_slice(a);
+        }
+        r.log_probs.extend_from_slice(&act.action_log_probs);
+        r.values.extend_from_slice(&act.values);
+        r.glimpse_locations
+            .extend(act.glimpse_locations.clone().unwrap());
+        r.locations.extend(chosen);
+        r.location_log_probs
+            .extend(act.location_log_probs.clone().unwrap());
+        state = act.state;
+    }
+    r.rewards = vec![0.0; envs * steps];
+    r.advantages = loc_adv.iter().zip(&act_adv).map(|(a, b)| a + b).collect();
+    r.returns = r.values.clone();
+    r
+}
+
+fn mean_row_and_p2(model: &Gbac) -> (f32, f32) {
+    let valid = model.valid();
+    let frames = vec![0u8; 24 * 24];
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
+    let act = valid
+        .act(
+            Frames::U8(&frames),
+            &[true],
+            &valid.initial_state(1),
+            ActMode::Greedy,
+            &mut rng,
+        )
+        .unwrap();
+    // The probability of action 2, estimated from samples.
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
+    let mut count = 0;
+    for _ in 0..400 {
+        let a = valid
+            .act(
+                Frames::U8(&frames),
+                &[true],
+                &valid.initial_state(1),
+                ActMode::Sample,
+                &mut rng,
+            )
+            .unwrap();
+        if a.actions == Actions::Discrete(vec![2]) {
+            count += 1;
+        }
+    }
+    (act.locations.unwrap()[0][0], count as f32 / 400.0)
+}
+
+fn config() -> TrainConfig {
+    TrainConfig {
+        num_envs: 4,
+        num_steps: 16,
+        num_minibatches: 2,
+        update_epochs: 4,
+        total_timesteps: 64,
+        learning_rate: 3e-3,
+        loc_learning_rate: 3e-3,
+        clip_vloss: false,
+        ..TrainConfig::atari()
+    }
+}
+
+#[test]
+fn both_policies_follow_the_advantages() {
+    let device = Device::flex().autodiff();
+    let mut m = model(&device);
+    let (row0, p0) = mean_row_and_p2(&m);
+    let cfg = config();
+    let mut opt = Optimizers::new(&m, &cfg);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+    for update in 1..=10 {
+        let r = rollout(&m, 4, 16);
+        let (next, stats) = ppo_update(m, &mut opt, &r, &cfg, 1.0, update, &mut rng).unwrap();
+        assert!(stats.loc_approx_kl.is_finite() && stats.epochs == 4);
+        m = next;
+    }
+    let (row1, p1) = mean_row_and_p2(&m);
+    assert!(
+        row1 > row0 + 0.05,
+        "the location mean did not move down the frame: {row0} -> {row1}"
+    );
+    assert!(
+        p1 > p0 + 0.1,
+        "action 2 did not become likelier: {p0} -> {p1}"
+    );
+}
+
+#[test]
+fn the_minibatch_mean_location_ratio_is_an_option() {
+    let device = Device::flex().autodiff();
+    let m = model(&device);
+    let r = rollout(&m, 4, 16);
+    let run = |quirk: bool| {
+        let mut cfg = config();
+        cfg.quirks.minibatch_mean_location_ratio = quirk;
+        let mut opt = Optimizers::new(&m, &cfg);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+        ppo_update(m.clone(), &mut opt, &r, &cfg, 1.0, 1, &mut rng)
+            .unwrap()
+            .1
+    };
+    let (per_sample, per_minibatch) = (run(false), run(true));
+    // Same first step (all ratios are 1), different afterwards.
+    assert_ne!(per_sample.loc_loss, per_minibatch.loc_loss);
+    assert!(per_minibatch.loc_clipfrac <= 1.0 && per_sample.loc_clipfrac <= 1.0);
+}
