@@ -13,6 +13,7 @@
 //! - [`glimpse`]: the retina, from frames to glimpses ([`gbac_glimpse`]).
 //! - [`networks`]: GBAC and its baselines as burn modules, with their distributions
 //!   ([`gbac_networks`]).
+//! - [`ppo`]: PPO with the action and location policies, the trainer ([`gbac_ppo`]).
 //! - [`device`]: the default compute device (burn-flex on the CPU).
 //!
 //! ```
@@ -34,6 +35,10 @@ pub use gbac_glimpse as glimpse;
 
 /// GBAC, PPO, PPO+LSTM and PPO Random as burn modules (re-export of [`gbac_networks`]).
 pub use gbac_networks as networks;
+
+/// Recurrent PPO with two policies, the trainer, checkpoints and metrics (re-export of
+/// [`gbac_ppo`]).
+pub use gbac_ppo as ppo;
 
 /// burn, at the version gbac is built with, so users name the same types.
 pub use burn;

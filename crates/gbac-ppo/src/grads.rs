@@ -9,15 +9,16 @@ use burn::tensor::Tensor;
 /// The L2 norm of all of `module`'s gradients in `grads` together.
 ///
 /// ```
-/// use burn::module::Param;
+/// use burn::nn::LinearConfig;
 /// use burn::tensor::{Device, Tensor};
 ///
 /// let device = Device::flex().autodiff();
-/// let w = Param::from_tensor(Tensor::<1>::from_floats([1.0, 2.0], &device));
-/// let loss = w.val().mul_scalar(3.0).sum(); // d/dw = [3, 3]
-/// let grads = burn::optim::GradientsParams::from_grads(loss.backward(), &w);
-/// let norm = gbac_ppo::grads::global_grad_norm(&w, &grads);
-/// assert!((norm - 18f64.sqrt()).abs() < 1e-6);
+/// let layer = LinearConfig::new(2, 1).init(&device);
+/// let x = Tensor::<2>::from_floats([[1.0, 2.0]], &device);
+/// let loss = layer.forward(x).sum(); // d/dW = [1, 2], d/db = 1
+/// let grads = burn::optim::GradientsParams::from_grads(loss.backward(), &layer);
+/// let norm = gbac_ppo::grads::global_grad_norm(&layer, &grads);
+/// assert!((norm - 6f64.sqrt()).abs() < 1e-6, "{norm}");
 /// ```
 pub fn global_grad_norm<M: Module>(module: &M, grads: &GradientsParams) -> f64 {
     sum_squares(module, grads).sqrt()
@@ -41,8 +42,7 @@ fn sum_squares<M: Module>(module: &M, grads: &GradientsParams) -> f64 {
     }
     let mut v = SumSquares { grads, total: None };
     module.visit(&mut v);
-    v.total
-        .map_or(0.0, |t| f64::from(t.into_scalar::<f32>()).sqrt())
+    v.total.map_or(0.0, |t| f64::from(t.into_scalar::<f32>()))
 }
 
 /// Scale every gradient of `module` by `factor`.
@@ -81,4 +81,37 @@ pub fn clip_global_grad_norm<M: Module>(
         }
     }
     norm
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::nn::LinearConfig;
+    use burn::tensor::Device;
+
+    #[test]
+    fn the_clip_scales_all_sets_by_one_global_factor() {
+        let device = Device::flex().autodiff();
+        let layer = LinearConfig::new(2, 1).init(&device);
+        let x = Tensor::<2>::from_floats([[3.0, 4.0]], &device);
+        // dW = [3, 4], db = 1: global norm sqrt(26).
+        let mut raw = layer.forward(x).sum().backward();
+        let mut bias =
+            GradientsParams::from_params(&mut raw, &layer, &[layer.bias.as_ref().unwrap().id]);
+        let mut weight = GradientsParams::from_module(&mut raw, &layer);
+        let norm = clip_global_grad_norm(&layer, &mut [&mut weight, &mut bias], 1.0);
+        assert!((norm - 26f64.sqrt()).abs() < 1e-5, "{norm}");
+        let after = (sum_squares(&layer, &weight) + sum_squares(&layer, &bias)).sqrt();
+        assert!((after - 1.0).abs() < 1e-5, "clipped to {after}");
+        let w: Vec<f32> = weight
+            .get::<2>(layer.weight.id)
+            .unwrap()
+            .into_data()
+            .try_into_vec()
+            .unwrap();
+        assert!((w[0] / w[1] - 0.75).abs() < 1e-6, "direction kept: {w:?}");
+        // Below the limit nothing changes.
+        let n2 = clip_global_grad_norm(&layer, &mut [&mut weight, &mut bias], 10.0);
+        assert!((n2 - 1.0).abs() < 1e-5);
+    }
 }
