@@ -65,6 +65,15 @@ pub struct Metrics {
     /// Global gradient norm before clipping (mean over minibatches).
     #[serde(rename = "losses/grad_norm")]
     pub grad_norm: f64,
+    /// Seconds this update spent stepping the environments.
+    #[serde(rename = "perf/env_s")]
+    pub env_s: f64,
+    /// Seconds spent in rollout inference (retina, networks, sampling, bootstrap values).
+    #[serde(rename = "perf/inference_s")]
+    pub inference_s: f64,
+    /// Seconds spent in the PPO update (all epochs and minibatches).
+    #[serde(rename = "perf/update_s")]
+    pub update_s: f64,
 }
 
 impl Metrics {
@@ -88,6 +97,9 @@ impl Metrics {
             loc_clipfrac: s.loc_clipfrac,
             explained_variance: 0.0,
             grad_norm: s.grad_norm,
+            env_s: 0.0,
+            inference_s: 0.0,
+            update_s: 0.0,
         }
     }
 }

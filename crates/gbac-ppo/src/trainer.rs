@@ -102,6 +102,7 @@ pub struct Trainer<A: Agent + Clone, V: VecEnv> {
     stop: Arc<AtomicBool>,
     progress: ProgressMode,
     checkpoint_every: u64,
+    last_metrics: Option<Metrics>,
 }
 
 fn to_env_actions(actions: &Actions) -> gbac_envs::Actions {
@@ -167,6 +168,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             stop: Arc::new(AtomicBool::new(false)),
             progress: ProgressMode::Auto,
             checkpoint_every: 1,
+            last_metrics: None,
             config,
         })
     }
@@ -258,6 +260,11 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         self.update
     }
 
+    /// The metrics of the last update, if any.
+    pub fn last_metrics(&self) -> Option<&Metrics> {
+        self.last_metrics.as_ref()
+    }
+
     /// The run directory, if any.
     pub fn run_dir(&self) -> Option<&RunDir> {
         self.run.as_ref().map(|(r, ..)| r)
@@ -288,6 +295,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                 break;
             }
             let metrics = self.step_update(start, steps_at_start)?;
+            self.last_metrics = Some(metrics.clone());
             if let Some(bar) = &bar {
                 bar.set_position(self.global_step);
                 bar.set_message(format!(
@@ -411,7 +419,8 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             1.0
         };
         let mut rng = update_rng(config.seed, update);
-        let (rollout, finished) = self.rollout(&mut rng)?;
+        let (rollout, finished, [env_s, inference_s]) = self.rollout(&mut rng)?;
+        let update_start = Instant::now();
         let (model, stats) = ppo_update(
             self.model.clone(),
             &mut self.optimizers,
@@ -424,6 +433,9 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         self.model = model;
         self.update = update;
         let mut metrics = Metrics::from_stats(update, self.global_step, &stats);
+        metrics.env_s = env_s;
+        metrics.inference_s = inference_s;
+        metrics.update_s = update_start.elapsed().as_secs_f64();
         if !finished.is_empty() {
             let n = finished.len() as f64;
             metrics.episodic_return =
@@ -462,11 +474,13 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         Ok(metrics)
     }
 
-    /// Collect one rollout, compute GAE, and return it with the episodes that finished.
+    /// Collect one rollout, compute GAE, and return it with the episodes that finished and
+    /// the seconds spent in the envs and in inference.
     fn rollout(
         &mut self,
         rng: &mut Xoshiro256PlusPlus,
-    ) -> Result<(Rollout, Vec<EpisodeRecord>), PpoError> {
+    ) -> Result<(Rollout, Vec<EpisodeRecord>, [f64; 2]), PpoError> {
+        let (mut env_s, mut inference_s) = (0.0, 0.0);
         let (n, t_max) = (self.config.num_envs, self.config.num_steps);
         let valid = self.model.valid();
         if self.config.quirks.location_reset_each_rollout {
@@ -499,6 +513,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         for _ in 0..t_max {
             r.frames.extend_from_slice(&self.obs);
             r.starts.extend_from_slice(&self.starts);
+            let t0 = Instant::now();
             let act = valid.act(
                 Frames::U8(&self.obs),
                 &self.starts,
@@ -523,6 +538,8 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                 r.locations.extend_from_slice(l);
                 r.location_log_probs.extend_from_slice(lp);
             }
+            inference_s += t0.elapsed().as_secs_f64();
+            let t1 = Instant::now();
             let step = self.envs.step(&env_actions)?;
             self.global_step += n as u64;
             let mut rewards = step.rewards.to_vec();
@@ -549,6 +566,8 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             }
             let dones: Vec<bool> = (0..n).map(|i| step.done(i)).collect();
             self.obs.copy_from_slice(step.observations);
+            env_s += t1.elapsed().as_secs_f64();
+            let t2 = Instant::now();
             if !truncated.is_empty() {
                 let sub = act.state.select(&truncated);
                 let v = valid.value(Frames::U8(&finals), &vec![false; truncated.len()], &sub)?;
@@ -556,6 +575,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                     rewards[i] += (self.config.gamma * f64::from(v[k])) as f32;
                 }
             }
+            inference_s += t2.elapsed().as_secs_f64();
             r.rewards.extend_from_slice(&rewards);
             self.starts = dones;
             self.state = act.state;
@@ -580,6 +600,6 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         );
         r.advantages = adv;
         r.returns = ret;
-        Ok((r, finished))
+        Ok((r, finished, [env_s, inference_s]))
     }
 }

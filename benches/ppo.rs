@@ -1,0 +1,82 @@
+//! One full PPO iteration of GBAC 3p x 40 at the paper's Atari setting (8 envs x 128 steps,
+//! 4 minibatches x 4 epochs) on native Catch at Atari size (210x160 gray): rollout and update,
+//! as env-steps/s, with the split between environment, rollout inference and update.
+//!
+//! `cargo bench --bench ppo`
+
+// See benches/networks.rs: glibc's allocator costs a third of the CNN's time here.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+mod support;
+
+use std::sync::Mutex;
+
+use gbac::device::default_device;
+use gbac::envs::ThreadedVecEnv;
+use gbac::envs::native::{Catch, CatchConfig};
+use gbac::envs::wrappers::EpisodeStatistics;
+use gbac::networks::GbacConfig;
+use gbac::ppo::{ProgressMode, TrainConfig, Trainer};
+use support::timed;
+
+/// (env, inference, update) seconds of every measured iteration.
+static SPLITS: Mutex<Vec<[f64; 3]>> = Mutex::new(Vec::new());
+
+fn main() {
+    let device = default_device().autodiff();
+    let envs = ThreadedVecEnv::new(
+        (0..8)
+            .map(|_| EpisodeStatistics::new(Catch::new(CatchConfig::default()).unwrap()))
+            .collect(),
+    )
+    .unwrap();
+    let config = TrainConfig {
+        total_timesteps: 1024 * 10_000,
+        ..TrainConfig::atari()
+    };
+    let model = GbacConfig::atari(3).init(&device).unwrap();
+    let mut trainer = Trainer::new(model, envs, config)
+        .unwrap()
+        .with_progress(ProgressMode::Silent);
+    let mut c = support::criterion()
+        .sample_size(10)
+        .warm_up_time(std::time::Duration::from_secs(1));
+    c.bench_function(
+        "ppo/gbac 3p x 40 iteration (8 x 128, 4 x 4), Catch 210x160",
+        |b| {
+            b.iter_custom(|iters| {
+                timed("iteration", iters, || {
+                    let next = trainer.updates_done() + 1;
+                    trainer.train_until(next).unwrap();
+                    let m = trainer.last_metrics().unwrap();
+                    SPLITS
+                        .lock()
+                        .unwrap()
+                        .push([m.env_s, m.inference_s, m.update_s]);
+                })
+            })
+        },
+    );
+    c.final_summary();
+    let rate = support::rate("iteration", 1024);
+    let splits = SPLITS.lock().unwrap();
+    let mean = |k: usize| splits.iter().map(|s| s[k]).sum::<f64>() / splits.len() as f64;
+    let total = mean(0) + mean(1) + mean(2);
+    println!(
+        "\nGBAC 3p x 40, one PPO iteration on {} (8 envs x 128 steps, 4 x 4):",
+        gbac::device::CpuBackend::default()
+    );
+    println!("| env-steps/s | env | rollout inference | update |");
+    println!("|---|---|---|---|");
+    println!(
+        "| {} | {:.1} ms ({:.1}%) | {:.0} ms ({:.1}%) | {:.0} ms ({:.1}%) |",
+        support::cell(rate),
+        1e3 * mean(0),
+        100.0 * mean(0) / total,
+        1e3 * mean(1),
+        100.0 * mean(1) / total,
+        1e3 * mean(2),
+        100.0 * mean(2) / total
+    );
+}
