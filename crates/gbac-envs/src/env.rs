@@ -124,6 +124,26 @@ pub trait Env: Send {
     fn action_meanings(&self) -> Vec<String> {
         Vec::new()
     }
+
+    /// The environment's whole state as bytes, so a checkpoint can resume it exactly;
+    /// `None` (the default) when it cannot be saved. Wrappers add their own state to their
+    /// inner environment's.
+    fn save_state(&self) -> Option<Vec<u8>> {
+        None
+    }
+
+    /// Restore a state taken by [`Env::save_state`] from an environment built the same way.
+    ///
+    /// # Errors
+    /// [`EnvError::State`] when the environment cannot restore states (the default) or the
+    /// bytes are not one of its states.
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        let _ = state;
+        Err(EnvError::State(format!(
+            "{} cannot restore a saved state",
+            std::any::type_name::<Self>()
+        )))
+    }
 }
 
 impl<E: Env + ?Sized> Env for Box<E> {
@@ -149,5 +169,13 @@ impl<E: Env + ?Sized> Env for Box<E> {
 
     fn action_meanings(&self) -> Vec<String> {
         (**self).action_meanings()
+    }
+
+    fn save_state(&self) -> Option<Vec<u8>> {
+        (**self).save_state()
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        (**self).load_state(state)
     }
 }

@@ -44,4 +44,8 @@ pub enum EnvError {
     /// The environment's backend failed (for example a bridge to another process).
     #[error("{0}")]
     Backend(String),
+
+    /// A saved state could not be taken or restored.
+    #[error("environment state: {0}")]
+    State(String),
 }

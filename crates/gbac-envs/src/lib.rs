@@ -35,6 +35,7 @@ mod env;
 mod error;
 pub mod native;
 mod space;
+mod state;
 pub mod testing;
 mod vec_env;
 pub mod wrappers;

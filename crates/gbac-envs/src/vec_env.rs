@@ -81,6 +81,23 @@ pub trait VecEnv {
 
     /// The current frames, `[N, C, H, W]`.
     fn observations(&self) -> &[u8];
+
+    /// Every environment's state and the current frames as bytes, so a checkpoint can
+    /// resume the batch exactly; `None` (the default) when some environment cannot be saved.
+    fn save_state(&self) -> Option<Vec<u8>> {
+        None
+    }
+
+    /// Restore a state taken by [`VecEnv::save_state`] from a batch built the same way.
+    ///
+    /// # Errors
+    /// [`EnvError::State`] when the batch cannot restore states or the bytes do not fit it.
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        let _ = state;
+        Err(EnvError::State(
+            "this VecEnv cannot restore a saved state".into(),
+        ))
+    }
 }
 
 /// Per-environment results of one step, filled in parallel.
@@ -345,5 +362,37 @@ impl<E: Env> VecEnv for ThreadedVecEnv<E> {
 
     fn observations(&self) -> &[u8] {
         &self.observations
+    }
+
+    fn save_state(&self) -> Option<Vec<u8>> {
+        if !self.is_reset {
+            return None;
+        }
+        let states = self
+            .envs
+            .iter()
+            .map(Env::save_state)
+            .collect::<Option<Vec<_>>>()?;
+        crate::state::encode(&(states, &self.observations))
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        let (states, observations): (Vec<Vec<u8>>, Vec<u8>) =
+            crate::state::decode(state, "ThreadedVecEnv")?;
+        if states.len() != self.envs.len() || observations.len() != self.observations.len() {
+            return Err(EnvError::State(format!(
+                "the saved batch has {} envs and {} frame values, this one {} and {}",
+                states.len(),
+                observations.len(),
+                self.envs.len(),
+                self.observations.len()
+            )));
+        }
+        for (env, s) in self.envs.iter_mut().zip(&states) {
+            env.load_state(s)?;
+        }
+        self.observations = observations;
+        self.is_reset = true;
+        Ok(())
     }
 }

@@ -14,7 +14,19 @@ use serde::{Deserialize, Serialize};
 use crate::{PpoError, TrainConfig};
 
 const MAGIC: &[u8; 8] = b"GBACCKPT";
-const VERSION: u32 = 1;
+const VERSION: u32 = 2;
+const PARTS: usize = 6;
+
+/// Where a rollout stands between updates: what the next step reads besides the frames.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RolloutState {
+    /// Per env: its current frame starts an episode.
+    pub starts: Vec<bool>,
+    /// Each LSTM state as `(h, c, [batch, hidden])`, host values.
+    pub lstm: Vec<(Vec<f32>, Vec<f32>, [usize; 2])>,
+    /// Per env: where its next frame is glimpsed.
+    pub location: Vec<[f32; 2]>,
+}
 
 /// What a checkpoint records besides the weights and optimiser states.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -47,6 +59,11 @@ pub struct Checkpoint {
     pub optim_main: Vec<u8>,
     /// The location optimiser's state.
     pub optim_location: Vec<u8>,
+    /// The environments' saved state (`VecEnv::save_state`); empty when they cannot save it.
+    pub env_state: Vec<u8>,
+    /// The rollout position: current start flags and recurrent state (JSON); empty when the
+    /// environments' state is not saved.
+    pub rollout_state: Vec<u8>,
 }
 
 fn err(path: &Path, reason: impl Into<String>) -> PpoError {
@@ -88,7 +105,14 @@ impl Checkpoint {
             let mut write = |b: &[u8]| f.write_all(b).map_err(PpoError::io(&tmp));
             write(MAGIC)?;
             write(&VERSION.to_le_bytes())?;
-            for part in [&meta, &self.model, &self.optim_main, &self.optim_location] {
+            for part in [
+                &meta,
+                &self.model,
+                &self.optim_main,
+                &self.optim_location,
+                &self.env_state,
+                &self.rollout_state,
+            ] {
                 write(&(part.len() as u64).to_le_bytes())?;
                 write(part)?;
             }
@@ -119,7 +143,7 @@ impl Checkpoint {
         }
         let mut at = 12;
         let mut parts = Vec::new();
-        for _ in 0..4 {
+        for _ in 0..PARTS {
             let len = data
                 .get(at..at + 8)
                 .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")) as usize)
@@ -131,6 +155,8 @@ impl Checkpoint {
             parts.push(part.to_vec());
             at += len;
         }
+        let rollout_state = parts.pop().expect("all parts");
+        let env_state = parts.pop().expect("all parts");
         let optim_location = parts.pop().expect("4 parts");
         let optim_main = parts.pop().expect("4 parts");
         let model = parts.pop().expect("4 parts");
@@ -141,6 +167,8 @@ impl Checkpoint {
             model,
             optim_main,
             optim_location,
+            env_state,
+            rollout_state,
         })
     }
 }

@@ -34,7 +34,7 @@ mod rollout;
 mod trainer;
 mod update;
 
-pub use checkpoint::{Checkpoint, CheckpointMeta};
+pub use checkpoint::{Checkpoint, CheckpointMeta, RolloutState};
 pub use config::{Quirks, TrainConfig};
 pub use error::PpoError;
 pub use gae::gae;

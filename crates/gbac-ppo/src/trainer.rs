@@ -9,12 +9,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use gbac_envs::VecEnv;
+use gbac_networks::lstm::LstmState;
 use gbac_networks::{ActMode, Actions, Agent, Frames, RecurrentState};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 
-use crate::checkpoint::{Checkpoint, CheckpointMeta, load_model_bytes, model_bytes};
+use crate::checkpoint::{Checkpoint, CheckpointMeta, RolloutState, load_model_bytes, model_bytes};
 use crate::metrics::{EpisodeRecord, JsonLines, Metrics, explained_variance};
 use crate::rollout::Rollout;
 use crate::update::{Optimizers, ppo_update};
@@ -191,8 +192,10 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
     /// Continue the run saved in `dir` (its `latest.ckpt`): model, optimiser states,
     /// counters, episode history and config. `model` must have the run's architecture.
     ///
-    /// Environment state is not part of a checkpoint: the envs restart with seeds derived
-    /// from the run's seed and the update count, and the recurrent state starts at zero.
+    /// When the envs could save their state (`VecEnv::save_state`: the native tasks and
+    /// gbac's wrappers can), the run continues exactly where it stopped: same frames, same
+    /// recurrent state, same parameters as an uninterrupted run. Otherwise the envs restart
+    /// with seeds derived from the run's seed and the update count.
     pub fn resume(dir: impl AsRef<Path>, model: A, envs: V) -> Result<Self, PpoError> {
         let run = RunDir {
             root: dir.as_ref().to_path_buf(),
@@ -219,11 +222,14 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         trainer.recent = m.recent_returns.into_iter().zip(m.recent_lengths).collect();
         trainer.best_avg = m.best_avg_return;
         trainer.elapsed_before = m.elapsed_s;
-        let seed = trainer
-            .config
-            .seed
-            .wrapping_add(m.update.wrapping_mul(trainer.config.num_envs as u64));
-        trainer.obs = trainer.envs.reset(seed)?.to_vec();
+        if !trainer.restore_rollout(&ckpt.env_state, &ckpt.rollout_state) {
+            // The envs cannot be restored: restart them with seeds no earlier run used.
+            let seed = trainer
+                .config
+                .seed
+                .wrapping_add(m.update.wrapping_mul(trainer.config.num_envs as u64));
+            trainer.obs = trainer.envs.reset(seed)?.to_vec();
+        }
         trainer.with_run_dir(run.root)
     }
 
@@ -398,7 +404,63 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                 .into_bytes()
                 .map_err(|e| bad(format!("{e:?}")))?
                 .to_vec(),
+            env_state: self.envs.save_state().unwrap_or_default(),
+            rollout_state: self.rollout_state_bytes(),
         })
+    }
+
+    /// The start flags and recurrent state as host values (JSON).
+    fn rollout_state_bytes(&self) -> Vec<u8> {
+        let host = |t: &burn::tensor::Tensor<2>| -> Vec<f32> {
+            t.to_data().try_into_vec().expect("f32 state")
+        };
+        let state = RolloutState {
+            starts: self.starts.clone(),
+            lstm: self
+                .state
+                .lstm
+                .iter()
+                .map(|s| (host(&s.h), host(&s.c), s.h.dims()))
+                .collect(),
+            location: self.state.location.clone(),
+        };
+        serde_json::to_vec(&state).expect("rollout state serialises")
+    }
+
+    /// Restore the envs and the rollout position from a checkpoint; `false` when the
+    /// checkpoint has no env state or the envs refuse it.
+    fn restore_rollout(&mut self, env_state: &[u8], rollout_state: &[u8]) -> bool {
+        if env_state.is_empty() || rollout_state.is_empty() {
+            return false;
+        }
+        let Ok(saved) = serde_json::from_slice::<RolloutState>(rollout_state) else {
+            return false;
+        };
+        if saved.starts.len() != self.config.num_envs || saved.lstm.len() != self.state.lstm.len() {
+            return false;
+        }
+        if let Err(e) = self.envs.load_state(env_state) {
+            eprintln!("resume: the environments refused their saved state ({e}); they restart");
+            return false;
+        }
+        let device = self.state.lstm.first().map(|s| s.h.device());
+        let tensor = |v: Vec<f32>, dims: [usize; 2], device: &burn::tensor::Device| {
+            burn::tensor::Tensor::<2>::from_data(burn::tensor::TensorData::new(v, dims), device)
+        };
+        if let Some(device) = device {
+            self.state.lstm = saved
+                .lstm
+                .into_iter()
+                .map(|(h, c, dims)| LstmState {
+                    h: tensor(h, dims, &device),
+                    c: tensor(c, dims, &device),
+                })
+                .collect();
+        }
+        self.state.location = saved.location;
+        self.starts = saved.starts;
+        self.obs = self.envs.observations().to_vec();
+        true
     }
 
     fn save_latest(&self, started: Instant) -> Result<(), PpoError> {

@@ -159,3 +159,71 @@ fn a_corrupt_checkpoint_is_a_clear_error() {
         .to_string();
     assert!(err.contains("not a gbac checkpoint"), "{err}");
 }
+
+/// Every float parameter of `model`, in visiting order.
+fn params<M: Module>(model: &M) -> Vec<f32> {
+    struct All(Vec<f32>);
+    impl burn::module::ModuleVisitor for All {
+        fn visit_float<const D: usize>(
+            &mut self,
+            param: &burn::module::Param<burn::tensor::Tensor<D>>,
+        ) {
+            self.0
+                .extend(param.val().into_data().try_into_vec::<f32>().unwrap());
+        }
+    }
+    let mut all = All(Vec::new());
+    model.visit(&mut all);
+    all.0
+}
+
+fn straight_vs_resumed<A: gbac_networks::Agent + Clone>(make: impl Fn() -> A) {
+    let cfg = config(8 * 32 * 4);
+    let mut straight = Trainer::new(make(), envs(8), cfg.clone())
+        .unwrap()
+        .with_progress(ProgressMode::Silent);
+    straight.train().unwrap();
+
+    let dir = tempfile::tempdir().unwrap();
+    let mut first = Trainer::new(make(), envs(8), cfg)
+        .unwrap()
+        .with_progress(ProgressMode::Silent)
+        .with_run_dir(dir.path())
+        .unwrap();
+    first.train_until(2).unwrap();
+    drop(first);
+    let mut second = Trainer::resume(dir.path(), make(), envs(8))
+        .unwrap()
+        .with_progress(ProgressMode::Silent);
+    second.train().unwrap();
+    assert_eq!(second.updates_done(), 4);
+
+    let (a, b) = (params(straight.model()), params(second.model()));
+    assert_eq!(a.len(), b.len());
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(
+        worst <= 1e-6,
+        "resumed parameters differ from the uninterrupted run's by up to {worst}"
+    );
+    assert_eq!(straight.avg_return_last_100(), second.avg_return_last_100());
+}
+
+/// 4 updates straight against 2, a checkpoint, a resume in a fresh trainer, 2 more.
+#[test]
+fn stop_and_resume_equals_an_uninterrupted_run() {
+    let device = Device::flex().autodiff();
+    straight_vs_resumed(|| small_ppo_lstm(&device));
+    straight_vs_resumed(|| {
+        gbac_networks::GbacConfig::new(1, 40, 32, 8, 2, ActionSpec::Discrete(3))
+            .with_h_g(32)
+            .with_h_l(16)
+            .with_lstm_hidden(16)
+            .with_locator_hidden(8)
+            .init(&device)
+            .unwrap()
+    });
+}

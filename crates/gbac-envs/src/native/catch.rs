@@ -107,7 +107,7 @@ impl CatchConfig {
 }
 
 /// A falling object: top-left corner and rows per step.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 struct Faller {
     row: usize,
     col: usize,
@@ -240,6 +240,41 @@ impl Catch {
 }
 
 impl Env for Catch {
+    fn save_state(&self) -> Option<Vec<u8>> {
+        crate::state::encode(&(
+            &self.rng,
+            self.ball,
+            &self.distractors,
+            self.paddle_col,
+            self.balls_landed,
+            &self.frame,
+            self.is_reset,
+        ))
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        let (rng, ball, distractors, paddle_col, balls_landed, frame, is_reset): (
+            Xoshiro256PlusPlus,
+            Faller,
+            Vec<Faller>,
+            usize,
+            u32,
+            Vec<u8>,
+            bool,
+        ) = crate::state::decode(state, "Catch")?;
+        if frame.len() != self.config.height * self.config.width
+            || distractors.len() != self.config.distractors
+        {
+            return Err(EnvError::State(
+                "the saved Catch has another configuration".into(),
+            ));
+        }
+        (self.rng, self.ball, self.distractors, self.paddle_col) =
+            (rng, ball, distractors, paddle_col);
+        (self.balls_landed, self.frame, self.is_reset) = (balls_landed, frame, is_reset);
+        Ok(())
+    }
+
     fn observation_spec(&self) -> ObservationSpec {
         ObservationSpec::new(1, self.config.height, self.config.width)
     }

@@ -191,6 +191,40 @@ impl Pursuit {
 }
 
 impl Env for Pursuit {
+    fn save_state(&self) -> Option<Vec<u8>> {
+        crate::state::encode(&(
+            &self.rng,
+            self.target,
+            self.velocity,
+            self.cursor,
+            self.steps,
+            &self.frame,
+            self.is_reset,
+        ))
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        type Saved = (
+            Xoshiro256PlusPlus,
+            [f32; 2],
+            [f32; 2],
+            [f32; 2],
+            u64,
+            Vec<u8>,
+            bool,
+        );
+        let (rng, target, velocity, cursor, steps, frame, is_reset): Saved =
+            crate::state::decode(state, "Pursuit")?;
+        if frame.len() != self.observation_spec().len() {
+            return Err(EnvError::State(
+                "the saved Pursuit has another frame size".into(),
+            ));
+        }
+        (self.rng, self.target, self.velocity, self.cursor) = (rng, target, velocity, cursor);
+        (self.steps, self.frame, self.is_reset) = (steps, frame, is_reset);
+        Ok(())
+    }
+
     fn observation_spec(&self) -> ObservationSpec {
         ObservationSpec::new(1, self.config.height, self.config.width)
     }

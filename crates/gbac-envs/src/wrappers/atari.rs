@@ -59,6 +59,17 @@ impl<E: Env> NoopReset<E> {
 }
 
 impl<E: Env> Env for NoopReset<E> {
+    fn save_state(&self) -> Option<Vec<u8>> {
+        crate::state::nest(&(&self.rng,), self.inner.save_state())
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        let ((rng,), inner) = crate::state::unnest(state, "NoopReset")?;
+        self.inner.load_state(inner)?;
+        self.rng = rng;
+        Ok(())
+    }
+
     forward_spaces!();
     forward_internals!();
 
@@ -140,6 +151,14 @@ impl<E: Env> MaxAndSkip<E> {
 }
 
 impl<E: Env> Env for MaxAndSkip<E> {
+    fn save_state(&self) -> Option<Vec<u8>> {
+        self.inner.save_state()
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        self.inner.load_state(state)
+    }
+
     forward_spaces!();
     forward_internals!();
 
@@ -210,6 +229,18 @@ impl<E: Env> EpisodicLife<E> {
 }
 
 impl<E: Env> Env for EpisodicLife<E> {
+    fn save_state(&self) -> Option<Vec<u8>> {
+        crate::state::nest(&(self.lives, self.real_done), self.inner.save_state())
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        let ((lives, real_done), inner) = crate::state::unnest(state, "EpisodicLife")?;
+        self.inner.load_state(inner)?;
+        self.lives = lives;
+        self.real_done = real_done;
+        Ok(())
+    }
+
     forward_spaces!();
     forward_internals!();
 
@@ -284,6 +315,14 @@ impl<E: Env> FireReset<E> {
 }
 
 impl<E: Env> Env for FireReset<E> {
+    fn save_state(&self) -> Option<Vec<u8>> {
+        self.inner.save_state()
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        self.inner.load_state(state)
+    }
+
     forward_spaces!();
     forward_internals!();
 
@@ -329,6 +368,14 @@ impl<E: Env> ClipReward<E> {
 }
 
 impl<E: Env> Env for ClipReward<E> {
+    fn save_state(&self) -> Option<Vec<u8>> {
+        self.inner.save_state()
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        self.inner.load_state(state)
+    }
+
     forward_spaces!();
     forward_internals!();
 

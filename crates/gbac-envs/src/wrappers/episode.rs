@@ -47,6 +47,18 @@ impl<E: Env> EpisodeStatistics<E> {
 }
 
 impl<E: Env> Env for EpisodeStatistics<E> {
+    fn save_state(&self) -> Option<Vec<u8>> {
+        crate::state::nest(&(self.episode_return, self.length), self.inner.save_state())
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        let ((episode_return, length), inner) = crate::state::unnest(state, "EpisodeStatistics")?;
+        self.inner.load_state(inner)?;
+        self.episode_return = episode_return;
+        self.length = length;
+        Ok(())
+    }
+
     forward_spaces!();
     forward_internals!();
 
@@ -114,6 +126,17 @@ impl<E: Env> TimeLimit<E> {
 }
 
 impl<E: Env> Env for TimeLimit<E> {
+    fn save_state(&self) -> Option<Vec<u8>> {
+        crate::state::nest(&(self.steps,), self.inner.save_state())
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        let ((steps,), inner) = crate::state::unnest(state, "TimeLimit")?;
+        self.inner.load_state(inner)?;
+        self.steps = steps;
+        Ok(())
+    }
+
     forward_spaces!();
     forward_internals!();
 

@@ -93,6 +93,14 @@ fn to_gray<'a>(method: GrayscaleMethod, rgb: &[u8], gray: &'a mut [u8]) -> &'a [
 }
 
 impl<E: Env> Env for Grayscale<E> {
+    fn save_state(&self) -> Option<Vec<u8>> {
+        self.inner.save_state()
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        self.inner.load_state(state)
+    }
+
     forward_internals!();
 
     fn observation_spec(&self) -> ObservationSpec {
@@ -298,6 +306,14 @@ fn resize_frame<'a>(resize: &AreaResize, src: &[u8], out: &'a mut [u8]) -> &'a [
 }
 
 impl<E: Env> Env for Resize<E> {
+    fn save_state(&self) -> Option<Vec<u8>> {
+        self.inner.save_state()
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        self.inner.load_state(state)
+    }
+
     forward_internals!();
 
     fn observation_spec(&self) -> ObservationSpec {
@@ -360,6 +376,25 @@ impl<E: Env> FrameStack<E> {
 }
 
 impl<E: Env> Env for FrameStack<E> {
+    fn save_state(&self) -> Option<Vec<u8>> {
+        crate::state::nest(&(&self.stack,), self.inner.save_state())
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        let ((stack,), inner) = crate::state::unnest(state, "FrameStack")?;
+        self.inner.load_state(inner)?;
+        let stack: Vec<u8> = stack;
+        if stack.len() != self.stack.len() {
+            return Err(EnvError::State(format!(
+                "FrameStack: {} values saved, {} expected",
+                stack.len(),
+                self.stack.len()
+            )));
+        }
+        self.stack = stack;
+        Ok(())
+    }
+
     forward_internals!();
 
     fn observation_spec(&self) -> ObservationSpec {

@@ -19,7 +19,7 @@ use crate::wrappers::{forward_internals, forward_spaces, inner_access};
 /// assert_relative_eq!(stats.mean()[0], 2.0, epsilon = 1e-3);
 /// assert_relative_eq!(stats.var()[0], 1.0, epsilon = 1e-3);
 /// ```
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RunningMeanStd {
     mean: Vec<f64>,
     var: Vec<f64>,
@@ -210,6 +210,18 @@ impl<E: Env> NormalizeReward<E> {
 }
 
 impl<E: Env> Env for NormalizeReward<E> {
+    fn save_state(&self) -> Option<Vec<u8>> {
+        crate::state::nest(&(self.discounted, &self.stats), self.inner.save_state())
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        let ((discounted, stats), inner) = crate::state::unnest(state, "NormalizeReward")?;
+        self.inner.load_state(inner)?;
+        self.discounted = discounted;
+        self.stats = stats;
+        Ok(())
+    }
+
     forward_spaces!();
     forward_internals!();
 
