@@ -24,10 +24,10 @@ use crate::{PpoError, TrainConfig, gae};
 /// How the trainer reports progress.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ProgressMode {
-    /// A progress bar on a terminal, plain lines otherwise.
+    /// A progress bar when stdout is a terminal, plain lines on stdout otherwise.
     #[default]
     Auto,
-    /// Plain lines on stderr (one per update at most every 5 s, and the last).
+    /// Plain lines on stdout (one per update at most every 5 s, and the last).
     Lines,
     /// Nothing.
     Silent,
@@ -312,11 +312,11 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                         .map_or("-".into(), |v| format!("{v:.2}"))
                 ));
             } else if (self.progress == ProgressMode::Lines
-                || (self.progress == ProgressMode::Auto && !std::io::stderr().is_terminal()))
+                || (self.progress == ProgressMode::Auto && !std::io::stdout().is_terminal()))
                 && (last_line.elapsed().as_secs_f64() >= 5.0 || self.update == updates)
             {
                 last_line = Instant::now();
-                eprintln!(
+                println!(
                     "update {}/{} | steps {} | {:.0} steps/s | avg100 {}",
                     self.update,
                     self.config.num_updates(),
@@ -354,11 +354,14 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
 
     fn progress_bar(&self) -> Option<ProgressBar> {
         let want = match self.progress {
-            ProgressMode::Auto => std::io::stderr().is_terminal(),
+            ProgressMode::Auto => std::io::stdout().is_terminal(),
             _ => false,
         };
         want.then(|| {
-            let bar = ProgressBar::new(self.config.num_updates() * self.config.batch_size() as u64);
+            let bar = ProgressBar::with_draw_target(
+                Some(self.config.num_updates() * self.config.batch_size() as u64),
+                indicatif::ProgressDrawTarget::stdout(),
+            );
             bar.set_style(
                 ProgressStyle::with_template(
                     "{bar:30} {pos}/{len} steps | {per_sec} | ETA {eta} | {msg}",
