@@ -227,3 +227,44 @@ fn stop_and_resume_equals_an_uninterrupted_run() {
             .unwrap()
     });
 }
+
+/// A NaN reward in update 2: the run stops with an error naming update 2, and update 1's
+/// checkpoint stays readable.
+#[test]
+fn a_nan_stops_the_run_and_keeps_the_last_good_checkpoint() {
+    use gbac_envs::testing::ScriptedEnv;
+    let device = Device::flex().autodiff();
+    let mut rewards = vec![0.5f32; 40];
+    rewards.push(f32::NAN);
+    let spec = gbac_envs::ObservationSpec::new(1, 24, 24);
+    let envs = (0..2)
+        .map(|_| ScriptedEnv::new(spec, 10_000).with_rewards(rewards.clone()))
+        .collect();
+    let envs = ThreadedVecEnv::new(envs).unwrap();
+    let model = PpoLstmConfig::new(1, 24, 24, ActionSpec::Discrete(4))
+        .with_layers(Some(vec![ConvLayer::square(8, 4, 2)]))
+        .with_hidden(16)
+        .with_lstm_hidden(8)
+        .init(&device)
+        .unwrap();
+    let config = TrainConfig {
+        num_envs: 2,
+        num_steps: 32,
+        num_minibatches: 1,
+        total_timesteps: 64 * 10,
+        ..config(0)
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut trainer = Trainer::new(model, envs, config)
+        .unwrap()
+        .with_progress(ProgressMode::Silent)
+        .with_run_dir(dir.path())
+        .unwrap();
+    let err = trainer.train().unwrap_err().to_string();
+    assert!(
+        err.contains("update 2") && err.contains("not finite"),
+        "{err}"
+    );
+    let ckpt = gbac_ppo::Checkpoint::load(&dir.path().join("latest.ckpt")).unwrap();
+    assert_eq!(ckpt.meta.update, 1);
+}
