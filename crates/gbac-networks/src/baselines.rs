@@ -151,6 +151,12 @@ fn summarise_cnn(prefix: &str, cnn: &Cnn, config: &CnnConfig, s: &mut ModelSumma
     );
 }
 
+/// A baseline's frame CNN: the given layers, or [`frame_conv_layout`]'s for the frame size.
+fn frame_cnn([c, h, w]: [usize; 3], layers: Option<&[ConvLayer]>, hidden: usize) -> CnnConfig {
+    let layers = layers.map_or_else(|| frame_conv_layout(h, w), <[ConvLayer]>::to_vec);
+    CnnConfig::new(c, h, w, layers, hidden)
+}
+
 fn frame_dims(n: usize, f: FrameShape) -> [usize; 4] {
     [n, f.channels, f.height, f.width]
 }
@@ -190,13 +196,9 @@ pub struct PpoConfig {
 impl PpoConfig {
     /// The CNN's configuration ([`frame_conv_layout`] for the frame size).
     pub fn cnn(&self) -> CnnConfig {
-        CnnConfig::new(
-            self.frame_channels,
-            self.frame_height,
-            self.frame_width,
-            self.layers
-                .clone()
-                .unwrap_or_else(|| frame_conv_layout(self.frame_height, self.frame_width)),
+        frame_cnn(
+            [self.frame_channels, self.frame_height, self.frame_width],
+            self.layers.as_deref(),
             self.hidden,
         )
     }
@@ -370,13 +372,9 @@ impl PpoLstmConfig {
 
     /// The CNN's configuration.
     pub fn cnn(&self) -> CnnConfig {
-        CnnConfig::new(
-            self.frame_channels,
-            self.frame_height,
-            self.frame_width,
-            self.layers
-                .clone()
-                .unwrap_or_else(|| frame_conv_layout(self.frame_height, self.frame_width)),
+        frame_cnn(
+            [self.frame_channels, self.frame_height, self.frame_width],
+            self.layers.as_deref(),
             self.hidden,
         )
     }
