@@ -20,7 +20,6 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
 use criterion::Criterion;
 use gbac::device::default_device;
-use gbac::networks::cnn::HostImages;
 use gbac::networks::lstm::LstmState;
 use gbac::networks::{
     ActMode, Actions, Agent, Evaluation, Frames, GbacConfig, PpoLstmConfig, RecurrentState,
@@ -219,10 +218,9 @@ fn bench_gbac_parts(c: &mut Criterion) {
     group.bench_function("glimpse CNN fwd + bwd", |b| {
         b.iter_custom(|iters| {
             timed("part cnn", iters, || {
-                let k =
-                    model
-                        .glimpse
-                        .forward_host(HostImages::F32(&glimpses), [n, 3, 40, 40], &device);
+                let k = model
+                    .glimpse
+                    .forward_host(Frames::F32(&glimpses), [n, 3, 40, 40], &device);
                 black_box(k.sum().backward());
             })
         })

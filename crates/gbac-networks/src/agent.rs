@@ -15,6 +15,8 @@
 
 use burn::module::{Module, ModuleVisitor, Param, ParamId};
 use burn::tensor::{Device, Tensor, TensorData};
+
+pub use crate::frames::Frames;
 use gbac_glimpse::FrameShape;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -22,66 +24,6 @@ use serde::{Deserialize, Serialize};
 use crate::NetworkError;
 use crate::lstm::LstmState;
 use crate::summary::ModelSummary;
-
-/// A batch of frames as the envs produced them, `[N, C, H, W]` (or `[T, B, C, H, W]`).
-///
-/// `u8` frames are scaled by 1/255 on their way in; `f32` frames (CarRacing's normalised
-/// observations, spec §6) are taken as they are.
-#[derive(Debug, Clone, Copy)]
-pub enum Frames<'a> {
-    /// Raw pixels.
-    U8(&'a [u8]),
-    /// Already-normalised values.
-    F32(&'a [f32]),
-}
-
-impl Frames<'_> {
-    /// Number of values.
-    pub fn len(&self) -> usize {
-        match self {
-            Self::U8(f) => f.len(),
-            Self::F32(f) => f.len(),
-        }
-    }
-
-    /// Whether there are no values.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
-    /// Check that these are `envs` frames of `shape`.
-    pub fn check(&self, envs: usize, shape: FrameShape) -> Result<(), NetworkError> {
-        let frame = shape.len();
-        if self.len() != envs * frame {
-            return Err(NetworkError::FrameLength {
-                expected: envs * frame,
-                got: self.len(),
-                envs,
-                frame,
-                shape: format!("{}x{}x{}", shape.channels, shape.height, shape.width),
-            });
-        }
-        Ok(())
-    }
-
-    /// The same values as the CNNs' host input.
-    pub fn host(&self) -> crate::cnn::HostImages<'_> {
-        match *self {
-            Self::U8(f) => crate::cnn::HostImages::U8(f),
-            Self::F32(f) => crate::cnn::HostImages::F32(f),
-        }
-    }
-
-    /// The frames as a `[N, C, H, W]` float tensor (u8 scaled by 1/255).
-    pub fn to_tensor(&self, envs: usize, shape: FrameShape, device: &Device) -> Tensor<4> {
-        let dims = [envs, shape.channels, shape.height, shape.width];
-        let values: Vec<f32> = match self {
-            Self::U8(f) => f.iter().map(|&p| f32::from(p) * (1.0 / 255.0)).collect(),
-            Self::F32(f) => f.to_vec(),
-        };
-        Tensor::from_data(TensorData::new(values, dims), device)
-    }
-}
 
 /// The action space a model's actor covers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -14,8 +14,9 @@ use crate::agent::{
     Act, ActMode, ActionSpec, Agent, Evaluation, Frames, RecurrentState, SequenceBatch, check_len,
     device_of, keep_mask,
 };
-use crate::cnn::{Cnn, CnnConfig, ConvLayer, HostImages, frame_conv_layout, glimpse_conv_layout};
-use crate::heads::{ActorCritic, read_rows};
+use crate::cnn::{Cnn, CnnConfig, ConvLayer, frame_conv_layout, glimpse_conv_layout};
+use crate::gbac::glimpse_features;
+use crate::heads::ActorCritic;
 use crate::lstm::{FusedLstm, LstmConfig, LstmState};
 use crate::summary::ModelSummary;
 
@@ -54,17 +55,16 @@ impl RecurrentCore {
         }
     }
 
-    /// One step on features `[N, d]`: head columns and the new state.
+    /// The LSTM's state after one step on features `[N, d]`.
     fn step(
         &self,
         features: Tensor<2>,
         dones: &[bool],
         state: &RecurrentState,
-    ) -> Result<(Tensor<2>, LstmState), NetworkError> {
+    ) -> Result<LstmState, NetworkError> {
         check_len("state.lstm", state.lstm.len(), 1)?;
         let keep = keep_mask(dones, &device_of(&self.heads.critic));
-        let s = self.lstm.step(features, state.lstm[0].clone(), keep);
-        Ok((self.heads.rollout_columns(s.h.clone()), s))
+        Ok(self.lstm.step(features, state.lstm[0].clone(), keep))
     }
 
     fn act<R: Rng + ?Sized>(
@@ -76,9 +76,8 @@ impl RecurrentCore {
         rng: &mut R,
         glimpse_locations: Option<Vec<[f32; 2]>>,
     ) -> Result<Act, NetworkError> {
-        let (columns, s) = self.step(features, dones, state)?;
-        let rows = read_rows(columns, self.heads.log_std_host());
-        let (actions, action_log_probs, values) = self.heads.choose(&rows, dones.len(), mode, rng);
+        let s = self.step(features, dones, state)?;
+        let (actions, action_log_probs, values) = self.heads.act(s.h.clone(), mode, rng);
         Ok(Act {
             actions,
             action_log_probs,
@@ -99,8 +98,7 @@ impl RecurrentCore {
         dones: &[bool],
         state: &RecurrentState,
     ) -> Result<Vec<f32>, NetworkError> {
-        let (columns, _) = self.step(features, dones, state)?;
-        Ok(value_column(columns, self.heads.spec()))
+        Ok(self.heads.value_host(self.step(features, dones, state)?.h))
     }
 
     fn evaluate(
@@ -157,14 +155,20 @@ fn frame_cnn([c, h, w]: [usize; 3], layers: Option<&[ConvLayer]>, hidden: usize)
     CnnConfig::new(c, h, w, layers, hidden)
 }
 
-fn frame_dims(n: usize, f: FrameShape) -> [usize; 4] {
-    [n, f.channels, f.height, f.width]
-}
-
-fn value_column(columns: Tensor<2>, spec: ActionSpec) -> Vec<f32> {
-    let rows = read_rows(columns, Vec::new());
-    let a = spec.head_outputs();
-    rows.values.chunks(rows.cols).map(|r| r[a]).collect()
+/// A frame CNN's features `[N, d]` of `n` frames of `frame`.
+fn frame_features(
+    cnn: &Cnn,
+    frame: FrameShape,
+    frames: Frames<'_>,
+    n: usize,
+    device: &Device,
+) -> Result<Tensor<2>, NetworkError> {
+    frames.check(n, frame)?;
+    Ok(cnn.forward_host(
+        frames,
+        [n, frame.channels, frame.height, frame.width],
+        device,
+    ))
 }
 
 /// Configuration of [`Ppo`]: a frame CNN on a stack of frames, FC 512, actor and critic.
@@ -239,6 +243,18 @@ pub struct Ppo {
     cnn_config: CnnConfig,
 }
 
+impl Ppo {
+    fn features(&self, frames: Frames<'_>, n: usize) -> Result<Tensor<2>, NetworkError> {
+        frame_features(
+            &self.cnn,
+            self.frame,
+            frames,
+            n,
+            &device_of(&self.heads.critic),
+        )
+    }
+}
+
 impl Agent for Ppo {
     fn frame_shape(&self) -> FrameShape {
         self.frame
@@ -260,17 +276,8 @@ impl Agent for Ppo {
         mode: ActMode,
         rng: &mut R,
     ) -> Result<Act, NetworkError> {
-        let n = dones.len();
-        frames.check(n, self.frame)?;
-        let device = device_of(&self.heads.critic);
-        let features = self
-            .cnn
-            .forward_host(frames.host(), frame_dims(n, self.frame), &device);
-        let rows = read_rows(
-            self.heads.rollout_columns(features),
-            self.heads.log_std_host(),
-        );
-        let (actions, action_log_probs, values) = self.heads.choose(&rows, n, mode, rng);
+        let features = self.features(frames, dones.len())?;
+        let (actions, action_log_probs, values) = self.heads.act(features, mode, rng);
         Ok(Act {
             actions,
             action_log_probs,
@@ -288,25 +295,11 @@ impl Agent for Ppo {
         dones: &[bool],
         _state: &RecurrentState,
     ) -> Result<Vec<f32>, NetworkError> {
-        let n = dones.len();
-        frames.check(n, self.frame)?;
-        let device = device_of(&self.heads.critic);
-        let features = self
-            .cnn
-            .forward_host(frames.host(), frame_dims(n, self.frame), &device);
-        Ok(value_column(
-            self.heads.rollout_columns(features),
-            self.heads.spec(),
-        ))
+        Ok(self.heads.value_host(self.features(frames, dones.len())?))
     }
 
     fn evaluate(&self, batch: &SequenceBatch<'_>) -> Result<Evaluation, NetworkError> {
-        let n = batch.len();
-        batch.frames.check(n, self.frame)?;
-        let device = device_of(&self.heads.critic);
-        let features =
-            self.cnn
-                .forward_host(batch.frames.host(), frame_dims(n, self.frame), &device);
+        let features = self.features(batch.frames, batch.len())?;
         let (action_log_probs, action_entropy, values) =
             self.heads.evaluate(features, batch.actions)?;
         Ok(Evaluation {
@@ -417,11 +410,13 @@ pub struct PpoLstm {
 
 impl PpoLstm {
     fn features(&self, frames: Frames<'_>, n: usize) -> Result<Tensor<2>, NetworkError> {
-        frames.check(n, self.frame)?;
-        let device = device_of(&self.core.heads.critic);
-        Ok(self
-            .cnn
-            .forward_host(frames.host(), frame_dims(n, self.frame), &device))
+        frame_features(
+            &self.cnn,
+            self.frame,
+            frames,
+            n,
+            &device_of(&self.core.heads.critic),
+        )
     }
 }
 
@@ -581,18 +576,8 @@ impl PpoRandom {
         frames: Frames<'_>,
         locations: &[[f32; 2]],
     ) -> Result<Tensor<2>, NetworkError> {
-        let n = locations.len();
-        frames.check(n, self.retina.frame_shape())?;
-        let mut out = vec![0.0f32; self.retina.output_len(n)];
-        match frames {
-            Frames::U8(f) => self.retina.par_extract_into(f, locations, &mut out)?,
-            Frames::F32(f) => self.retina.par_extract_into(f, locations, &mut out)?,
-        }
-        let [c, g, _] = self.retina.glimpse_shape();
         let device = device_of(&self.core.heads.critic);
-        Ok(self
-            .glimpse
-            .forward_host(HostImages::F32(&out), [n, c, g, g], &device))
+        glimpse_features(&self.retina, &self.glimpse, frames, locations, &device)
     }
 }
 

@@ -13,6 +13,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 
 use crate::NetworkError;
+use crate::frames::Frames;
 use crate::init::{RELU_GAIN, conv2d, linear};
 
 /// One convolution: output channels, kernel and stride (`[height, width]`).
@@ -218,68 +219,43 @@ pub struct Cnn {
     pub fc: Linear,
 }
 
-/// Input values of a [`Cnn`] on the host, `[N, C, H, W]`: `u8` pixels (scaled by 1/255) or
-/// floats taken as they are.
-#[derive(Debug, Clone, Copy)]
-pub enum HostImages<'a> {
-    /// Raw pixels.
-    U8(&'a [u8]),
-    /// Float values.
-    F32(&'a [f32]),
-}
-
-impl HostImages<'_> {
-    fn len(&self) -> usize {
-        match self {
-            Self::U8(v) => v.len(),
-            Self::F32(v) => v.len(),
-        }
+/// The patches a valid-padded convolution reads, one row per output position:
+/// `[N * OH * OW, C * KH * KW]` (row `(n, oy, ox)`, column `(c, ky, kx)`, the order of a
+/// conv weight's `[out, in, kh, kw]` flattened). `u8` pixels are scaled by 1/255.
+fn im2col(
+    images: Frames<'_>,
+    shape: [usize; 4],
+    kernel: [usize; 2],
+    stride: [usize; 2],
+) -> (Vec<f32>, [usize; 2]) {
+    match images {
+        Frames::U8(v) => im2col_of(v, |p| f32::from(p) * (1.0 / 255.0), shape, kernel, stride),
+        Frames::F32(v) => im2col_of(v, |x| x, shape, kernel, stride),
     }
 }
 
-/// The patches a valid-padded convolution reads, one row per output position:
-/// `[N * OH * OW, C * KH * KW]` (row `(n, oy, ox)`, column `(c, ky, kx)`, the order of a
-/// conv weight's `[out, in, kh, kw]` flattened).
-fn im2col(
-    images: HostImages<'_>,
+/// [`im2col`] for one pixel type, so the conversion inlines into the copy loop.
+fn im2col_of<T: Copy>(
+    src: &[T],
+    value: impl Fn(T) -> f32,
     [n, c, h, w]: [usize; 4],
     [kh, kw]: [usize; 2],
     [sh, sw]: [usize; 2],
 ) -> (Vec<f32>, [usize; 2]) {
     let (oh, ow) = ((h - kh) / sh + 1, (w - kw) / sw + 1);
     let cols = c * kh * kw;
-    let mut out = vec![0.0f32; n * oh * ow * cols];
-    let fill = |row_block: &mut [f32], img: usize, get: &dyn Fn(usize) -> f32| {
+    let mut out = Vec::with_capacity(n * oh * ow * cols);
+    for img in 0..n {
         for oy in 0..oh {
             for ox in 0..ow {
-                let row = &mut row_block[(oy * ow + ox) * cols..(oy * ow + ox + 1) * cols];
-                let mut k = 0;
                 for ch in 0..c {
                     let plane = (img * c + ch) * h * w;
                     for ky in 0..kh {
                         let base = plane + (oy * sh + ky) * w + ox * sw;
-                        for kx in 0..kw {
-                            row[k] = get(base + kx);
-                            k += 1;
-                        }
+                        out.extend(src[base..base + kw].iter().map(|&p| value(p)));
                     }
                 }
             }
-        }
-    };
-    let per_image = oh * ow * cols;
-    match images {
-        HostImages::U8(v) => {
-            let get = |i: usize| f32::from(v[i]) * (1.0 / 255.0);
-            out.chunks_mut(per_image)
-                .enumerate()
-                .for_each(|(img, block)| fill(block, img, &get));
-        }
-        HostImages::F32(v) => {
-            let get = |i: usize| v[i];
-            out.chunks_mut(per_image)
-                .enumerate()
-                .for_each(|(img, block)| fill(block, img, &get));
         }
     }
     (out, [oh, ow])
@@ -308,7 +284,7 @@ impl Cnn {
     /// If `images` does not hold `shape`'s values.
     pub fn forward_host(
         &self,
-        images: HostImages<'_>,
+        images: Frames<'_>,
         shape: [usize; 4],
         device: &Device,
     ) -> Tensor<2> {
@@ -319,8 +295,8 @@ impl Cnn {
         );
         let Some((first, rest)) = self.convs.split_first() else {
             let values = match images {
-                HostImages::U8(v) => v.iter().map(|&p| f32::from(p) / 255.0).collect(),
-                HostImages::F32(v) => v.to_vec(),
+                Frames::U8(v) => v.iter().map(|&p| f32::from(p) * (1.0 / 255.0)).collect(),
+                Frames::F32(v) => v.to_vec(),
             };
             return self.head(Tensor::from_data(TensorData::new(values, shape), device));
         };
@@ -410,7 +386,7 @@ mod tests {
                 .into_data()
                 .try_into_vec()
                 .unwrap();
-            for images in [HostImages::U8(&pixels), HostImages::F32(&floats)] {
+            for images in [Frames::U8(&pixels), Frames::F32(&floats)] {
                 let got: Vec<f32> = cnn
                     .forward_host(images, shape, &device)
                     .into_data()

@@ -24,7 +24,7 @@ use crate::agent::{
     Act, ActMode, ActionSpec, Agent, Evaluation, Frames, RecurrentState, SequenceBatch, check_len,
     device_of, keep_mask, param_ids,
 };
-use crate::cnn::{Cnn, CnnConfig, HostImages, glimpse_conv_layout};
+use crate::cnn::{Cnn, CnnConfig, glimpse_conv_layout};
 use crate::distributions::{TruncatedNormal, TruncatedNormalTensor};
 use crate::heads::{ActorCritic, read_rows};
 use crate::init::{ACTOR_GAIN, RELU_GAIN, linear};
@@ -263,34 +263,15 @@ impl Gbac {
         device_of(&self.heads.critic)
     }
 
-    /// Glimpse features `[N, h_g]` of `frames` at `locations`.
-    fn glimpse_features(
-        &self,
-        frames: Frames<'_>,
-        locations: &[[f32; 2]],
-        device: &Device,
-    ) -> Result<Tensor<2>, NetworkError> {
-        let n = locations.len();
-        let mut out = vec![0.0f32; self.retina.output_len(n)];
-        match frames {
-            Frames::U8(f) => self.retina.par_extract_into(f, locations, &mut out)?,
-            Frames::F32(f) => self.retina.par_extract_into(f, locations, &mut out)?,
-        }
-        let [c, g, _] = self.retina.glimpse_shape();
-        Ok(self
-            .glimpse
-            .forward_host(HostImages::F32(&out), [n, c, g, g], device))
-    }
-
-    /// One step's tensors: `[N, A + 1 + 2]` columns (actor, value, mu) and the new states.
-    fn step(
+    /// The action path of one step: where each frame is glimpsed (centre on a start), the
+    /// glimpse features, the action LSTM's new state and the keep mask.
+    fn action_step(
         &self,
         frames: Frames<'_>,
         dones: &[bool],
         state: &RecurrentState,
-    ) -> Result<StepTensors, NetworkError> {
+    ) -> Result<ActionStep, NetworkError> {
         let n = dones.len();
-        frames.check(n, self.retina.frame_shape())?;
         check_len("state.lstm", state.lstm.len(), 2)?;
         check_len("state.location", state.location.len(), n)?;
         let device = self.device();
@@ -301,20 +282,34 @@ impl Gbac {
             .map(|(&l, &d)| if d { [0.0, 0.0] } else { l })
             .collect();
         let keep = keep_mask(dones, &device);
-        let mask = |s: &LstmState| match &keep {
-            Some(k) => s.clone().masked(k.clone()),
-            None => s.clone(),
-        };
-        let k = self.glimpse_features(frames, &glimpse_at, &device)?;
+        let k = glimpse_features(&self.retina, &self.glimpse, frames, &glimpse_at, &device)?;
         let action_state = self
             .action_lstm
-            .cell(self.action_lstm.project(k.clone()), mask(&state.lstm[0]));
-        let previous = locations_tensor(&glimpse_at, &device);
+            .step(k.clone(), state.lstm[0].clone(), keep.clone());
+        Ok(ActionStep {
+            glimpse_at,
+            k,
+            action_state,
+            keep,
+        })
+    }
+
+    /// One step's tensors: `[N, A + 1 + 2]` columns (actor, value, mu) and the new states.
+    fn step(
+        &self,
+        frames: Frames<'_>,
+        dones: &[bool],
+        state: &RecurrentState,
+    ) -> Result<StepTensors, NetworkError> {
+        let ActionStep {
+            glimpse_at,
+            k,
+            action_state,
+            keep,
+        } = self.action_step(frames, dones, state)?;
+        let previous = locations_tensor(&glimpse_at, &self.device());
         let g = self.location.merge(k, previous);
-        let location_state = self
-            .location
-            .lstm
-            .cell(self.location.lstm.project(g), mask(&state.lstm[1]));
+        let location_state = self.location.lstm.step(g, state.lstm[1].clone(), keep);
         let mu = self
             .location
             .locate(location_state.h.clone(), self.config.detach_locator_input);
@@ -324,6 +319,34 @@ impl Gbac {
         );
         Ok((columns, glimpse_at, action_state, location_state))
     }
+}
+
+/// What [`Gbac::action_step`] computes.
+struct ActionStep {
+    glimpse_at: Vec<[f32; 2]>,
+    k: Tensor<2>,
+    action_state: LstmState,
+    keep: Option<Tensor<2>>,
+}
+
+/// Glimpse features `[N, h_g]`: `frames` `[N, C, H, W]` glimpsed by `retina` at `locations`
+/// and encoded by the glimpse network `cnn` (GBAC's and PPO Random's).
+pub(crate) fn glimpse_features(
+    retina: &Retina,
+    cnn: &Cnn,
+    frames: Frames<'_>,
+    locations: &[[f32; 2]],
+    device: &Device,
+) -> Result<Tensor<2>, NetworkError> {
+    let n = locations.len();
+    frames.check(n, retina.frame_shape())?;
+    let mut out = vec![0.0f32; retina.output_len(n)];
+    match frames {
+        Frames::U8(f) => retina.par_extract_into(f, locations, &mut out)?,
+        Frames::F32(f) => retina.par_extract_into(f, locations, &mut out)?,
+    }
+    let [c, g, _] = retina.glimpse_shape();
+    Ok(cnn.forward_host(Frames::F32(&out), [n, c, g, g], device))
 }
 
 /// One step's outputs: head columns `[N, A + 1 + 2]`, where each frame was glimpsed, and the
@@ -418,18 +441,14 @@ impl Agent for Gbac {
         dones: &[bool],
         state: &RecurrentState,
     ) -> Result<Vec<f32>, NetworkError> {
-        let (columns, ..) = self.step(frames, dones, state)?;
-        let rows = read_rows(columns, Vec::new());
-        let a = self.heads.spec().head_outputs();
-        Ok((0..dones.len())
-            .map(|i| rows.values[i * rows.cols + a])
-            .collect())
+        // The critic reads the action LSTM only: the location network is not run.
+        let step = self.action_step(frames, dones, state)?;
+        Ok(self.heads.value_host(step.action_state.h))
     }
 
     fn evaluate(&self, batch: &SequenceBatch<'_>) -> Result<Evaluation, NetworkError> {
         let (t, b) = (batch.num_steps, batch.num_envs);
         let n = t * b;
-        batch.frames.check(n, self.retina.frame_shape())?;
         check_len("dones", batch.dones.len(), n)?;
         check_len("initial_state.lstm", batch.initial_state.lstm.len(), 2)?;
         let glimpse_at = batch.glimpse_locations.ok_or_else(|| {
@@ -443,7 +462,13 @@ impl Agent for Gbac {
         let device = self.device();
         let keep = batch.keep_masks(&device);
 
-        let k = self.glimpse_features(batch.frames, glimpse_at, &device)?;
+        let k = glimpse_features(
+            &self.retina,
+            &self.glimpse,
+            batch.frames,
+            glimpse_at,
+            &device,
+        )?;
         let (h_action, _) =
             self.action_lstm
                 .sequence(k.clone(), batch.initial_state.lstm[0].clone(), &keep);

@@ -68,6 +68,27 @@ impl ActorCritic {
         self.critic.forward(features).reshape([n])
     }
 
+    /// Values read back to the host, from features `[N, d]`.
+    pub(crate) fn value_host(&self, features: Tensor<2>) -> Vec<f32> {
+        self.value(features)
+            .into_data()
+            .try_into_vec::<f32>()
+            .expect("values are f32")
+    }
+
+    /// The rollout step of a model whose heads read `features` `[N, d]` alone: actions,
+    /// their log-probs and the values, from one transfer back to the host.
+    pub(crate) fn act<R: Rng + ?Sized>(
+        &self,
+        features: Tensor<2>,
+        mode: ActMode,
+        rng: &mut R,
+    ) -> (Actions, Vec<f32>, Vec<f32>) {
+        let [n, _] = features.dims();
+        let rows = read_rows(self.rollout_columns(features), self.log_std_host());
+        self.choose(&rows, n, mode, rng)
+    }
+
     /// `[N, A + 1]`: log-probs (discrete) or means (continuous), then the value.
     pub(crate) fn rollout_columns(&self, features: Tensor<2>) -> Tensor<2> {
         let out = self.actor.forward(features.clone());

@@ -31,6 +31,7 @@ mod baselines;
 pub mod cnn;
 pub mod distributions;
 mod error;
+mod frames;
 mod gbac;
 mod heads;
 pub mod init;
