@@ -144,18 +144,34 @@ impl JsonLines {
 
 /// Explained variance `1 - Var(returns - values) / Var(returns)` (NaN when returns are constant).
 pub fn explained_variance(values: &[f32], returns: &[f32]) -> f64 {
-    let var = |x: &mut dyn Iterator<Item = f64>| {
-        let v: Vec<f64> = x.collect();
-        let m = v.iter().sum::<f64>() / v.len() as f64;
-        v.iter().map(|a| (a - m).powi(2)).sum::<f64>() / v.len() as f64
-    };
-    let var_y = var(&mut returns.iter().map(|&r| f64::from(r)));
+    fn variance(x: impl Iterator<Item = f64> + Clone) -> f64 {
+        let n = x.clone().count() as f64;
+        let mean = x.clone().sum::<f64>() / n;
+        x.map(|a| (a - mean).powi(2)).sum::<f64>() / n
+    }
+    let var_y = variance(returns.iter().map(|&r| f64::from(r)));
     if var_y == 0.0 {
         return f64::NAN;
     }
-    let var_d = var(&mut returns
+    let residuals = returns
         .iter()
         .zip(values)
-        .map(|(&r, &v)| f64::from(r) - f64::from(v)));
-    1.0 - var_d / var_y
+        .map(|(&r, &v)| f64::from(r) - f64::from(v));
+    1.0 - variance(residuals) / var_y
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn explained_variance_by_hand() {
+        let returns = [1.0, 2.0, 3.0, 4.0];
+        assert_eq!(explained_variance(&returns, &returns), 1.0);
+        assert_eq!(explained_variance(&[0.0; 4], &returns), 0.0);
+        // Residuals [0.5, -0.5, 0.5, -0.5]: variance 0.25 against 1.25.
+        let values = [0.5, 2.5, 2.5, 4.5];
+        assert!((explained_variance(&values, &returns) - 0.8).abs() < 1e-12);
+        assert!(explained_variance(&[1.0, 2.0], &[3.0, 3.0]).is_nan());
+    }
 }

@@ -90,7 +90,6 @@ pub struct Trainer<A: Agent + Clone, V: VecEnv> {
     optimizers: Optimizers,
     envs: V,
     frame_len: usize,
-    obs: Vec<u8>,
     starts: Vec<bool>,
     state: RecurrentState,
     update: u64,
@@ -149,7 +148,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                 frame.channels, frame.height, frame.width
             )));
         }
-        let obs = envs.reset(config.seed)?.to_vec();
+        envs.reset(config.seed)?;
         let n = config.num_envs;
         Ok(Self {
             optimizers: Optimizers::new(&model, &config),
@@ -157,7 +156,6 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             model,
             envs,
             frame_len,
-            obs,
             starts: vec![true; n],
             update: 0,
             global_step: 0,
@@ -228,7 +226,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                 .config
                 .seed
                 .wrapping_add(m.update.wrapping_mul(trainer.config.num_envs as u64));
-            trainer.obs = trainer.envs.reset(seed)?.to_vec();
+            trainer.envs.reset(seed)?;
         }
         trainer.with_run_dir(run.root)
     }
@@ -295,7 +293,9 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         let bar = self.progress_bar();
         let mut last_line = Instant::now();
         let mut interrupted = false;
-        while self.update < updates.min(self.config.num_updates()) {
+        let target = updates.min(self.config.num_updates());
+        let mut saved = None;
+        while self.update < target {
             if self.stop.load(Ordering::SeqCst) {
                 interrupted = true;
                 break;
@@ -313,7 +313,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                 ));
             } else if (self.progress == ProgressMode::Lines
                 || (self.progress == ProgressMode::Auto && !std::io::stdout().is_terminal()))
-                && (last_line.elapsed().as_secs_f64() >= 5.0 || self.update == updates)
+                && (last_line.elapsed().as_secs_f64() >= 5.0 || self.update == target)
             {
                 last_line = Instant::now();
                 println!(
@@ -327,15 +327,14 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                         .map_or("-".into(), |v| format!("{v:.2}"))
                 );
             }
-            let last = self.update == updates;
-            if self.update.is_multiple_of(self.checkpoint_every)
-                || last
-                || self.stop.load(Ordering::SeqCst)
-            {
+            if self.update.is_multiple_of(self.checkpoint_every) || self.update == target {
                 self.save_latest(start)?;
+                saved = Some(self.update);
             }
         }
-        if interrupted {
+        // A stop request ends the loop before the next update: save where it stopped, unless
+        // that update's checkpoint is already written.
+        if interrupted && saved != Some(self.update) {
             self.save_latest(start)?;
         }
         if let Some(bar) = bar {
@@ -462,7 +461,6 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         }
         self.state.location = saved.location;
         self.starts = saved.starts;
-        self.obs = self.envs.observations().to_vec();
         true
     }
 
@@ -576,11 +574,11 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         };
         let mut finished = Vec::new();
         for _ in 0..t_max {
-            r.frames.extend_from_slice(&self.obs);
+            r.frames.extend_from_slice(self.envs.observations());
             r.starts.extend_from_slice(&self.starts);
             let t0 = Instant::now();
             let act = valid.act(
-                Frames::U8(&self.obs),
+                Frames::U8(self.envs.observations()),
                 &self.starts,
                 &self.state,
                 ActMode::Sample,
@@ -607,7 +605,8 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             let t1 = Instant::now();
             let step = self.envs.step(&env_actions)?;
             self.global_step += n as u64;
-            let mut rewards = step.rewards.to_vec();
+            let first_reward = r.rewards.len();
+            r.rewards.extend_from_slice(step.rewards);
             // Truncation: bootstrap from the final observation's value (the return is cut
             // only on termination; the recursion is cut on both by the next start flag).
             let truncated: Vec<usize> = (0..n)
@@ -629,20 +628,20 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                     });
                 }
             }
-            let dones: Vec<bool> = (0..n).map(|i| step.done(i)).collect();
-            self.obs.copy_from_slice(step.observations);
+            // The frames after the step stay in the VecEnv's buffer; only the flags are kept.
+            for (i, start) in self.starts.iter_mut().enumerate() {
+                *start = step.done(i);
+            }
             env_s += t1.elapsed().as_secs_f64();
             let t2 = Instant::now();
             if !truncated.is_empty() {
                 let sub = act.state.select(&truncated);
                 let v = valid.value(Frames::U8(&finals), &vec![false; truncated.len()], &sub)?;
                 for (k, &i) in truncated.iter().enumerate() {
-                    rewards[i] += (self.config.gamma * f64::from(v[k])) as f32;
+                    r.rewards[first_reward + i] += (self.config.gamma * f64::from(v[k])) as f32;
                 }
             }
             inference_s += t2.elapsed().as_secs_f64();
-            r.rewards.extend_from_slice(&rewards);
-            self.starts = dones;
             self.state = act.state;
         }
         for e in &finished {
@@ -653,7 +652,11 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             self.recent
                 .push_back((e.episodic_return, e.episodic_length));
         }
-        let next_value = valid.value(Frames::U8(&self.obs), &self.starts, &self.state)?;
+        let next_value = valid.value(
+            Frames::U8(self.envs.observations()),
+            &self.starts,
+            &self.state,
+        )?;
         let (adv, ret) = gae(
             &r.rewards,
             &r.values,
