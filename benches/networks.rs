@@ -74,9 +74,7 @@ fn record<A: Agent>(model: &A) -> Recorded {
             .unwrap();
         r.frames.extend_from_slice(&frames);
         r.dones.extend_from_slice(&dones);
-        if let (Actions::Discrete(all), Actions::Discrete(a)) = (&mut r.actions, act.actions) {
-            all.extend(a);
-        }
+        r.actions.append(&act.actions);
         r.log_probs.extend(act.action_log_probs);
         r.glimpse_locations
             .extend(act.glimpse_locations.unwrap_or_default());
@@ -124,7 +122,7 @@ fn batch<'a>(r: &'a Recorded, initial: &'a RecurrentState, glimpses: bool) -> Se
         num_steps: MB_STEPS,
         num_envs: MB_ENVS,
         dones: &r.dones,
-        actions: r.actions.as_ref(),
+        actions: (&r.actions).into(),
         glimpse_locations: glimpses.then_some(r.glimpse_locations.as_slice()),
         locations: glimpses.then_some(r.locations.as_slice()),
         initial_state: initial,

@@ -227,6 +227,30 @@ impl Actions {
         self.len() == 0
     }
 
+    /// Append `other`'s actions (a rollout's storage growing by one step).
+    ///
+    /// ```
+    /// use gbac_envs::Actions;
+    ///
+    /// let mut all = Actions::Discrete(vec![1]);
+    /// all.append(&Actions::Discrete(vec![0, 2]));
+    /// assert_eq!(all, Actions::Discrete(vec![1, 0, 2]));
+    /// ```
+    ///
+    /// # Panics
+    /// If the two are of different kinds or dimensions.
+    pub fn append(&mut self, other: &Actions) {
+        match (self, other) {
+            (Self::Discrete(a), Self::Discrete(b)) => a.extend_from_slice(b),
+            (Self::Continuous { dim, values }, Self::Continuous { dim: d, values: v })
+                if dim == d =>
+            {
+                values.extend_from_slice(v)
+            }
+            (a, b) => panic!("cannot append {b:?} to actions of another kind: {a:?}"),
+        }
+    }
+
     /// The action of environment `i`.
     ///
     /// # Panics

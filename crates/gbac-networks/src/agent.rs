@@ -17,6 +17,8 @@ use burn::module::{Module, ModuleVisitor, Param, ParamId};
 use burn::tensor::{Device, Tensor, TensorData};
 
 pub use crate::frames::Frames;
+/// Actions for a batch of envs: the environments' own type, so they step without conversion.
+pub use gbac_envs::Actions;
 use gbac_glimpse::FrameShape;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -41,41 +43,15 @@ impl ActionSpec {
             Self::Discrete(n) | Self::Continuous(n) => n,
         }
     }
-}
 
-/// Actions chosen for a batch of envs.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Actions {
-    /// One index per env.
-    Discrete(Vec<u32>),
-    /// `dims` values per env, env-major (unclipped: clip to the env's bounds before stepping).
-    Continuous {
-        /// The values, `[N, dims]` row-major.
-        values: Vec<f32>,
-        /// Dimensions per action.
-        dims: usize,
-    },
-}
-
-impl Actions {
-    /// Number of envs covered.
-    pub fn len(&self) -> usize {
+    /// An empty batch of this space's actions, to append a rollout's steps to.
+    pub fn no_actions(self) -> Actions {
         match self {
-            Self::Discrete(a) => a.len(),
-            Self::Continuous { values, dims } => values.len() / (*dims).max(1),
-        }
-    }
-
-    /// Whether no env is covered.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
-    /// Borrow as [`ActionsRef`].
-    pub fn as_ref(&self) -> ActionsRef<'_> {
-        match self {
-            Self::Discrete(a) => ActionsRef::Discrete(a),
-            Self::Continuous { values, .. } => ActionsRef::Continuous(values),
+            Self::Discrete(_) => Actions::Discrete(Vec::new()),
+            Self::Continuous(dim) => Actions::Continuous {
+                dim,
+                values: Vec::new(),
+            },
         }
     }
 }
@@ -84,9 +60,18 @@ impl Actions {
 #[derive(Debug, Clone, Copy)]
 pub enum ActionsRef<'a> {
     /// Indices.
-    Discrete(&'a [u32]),
+    Discrete(&'a [usize]),
     /// Values, row-major.
     Continuous(&'a [f32]),
+}
+
+impl<'a> From<&'a Actions> for ActionsRef<'a> {
+    fn from(actions: &'a Actions) -> Self {
+        match actions {
+            Actions::Discrete(a) => Self::Discrete(a),
+            Actions::Continuous { values, .. } => Self::Continuous(values),
+        }
+    }
 }
 
 /// Sample from the policies, or take their most likely outputs (evaluation).

@@ -132,7 +132,7 @@ impl ActorCritic {
                         ActMode::Sample => sample_categorical(lp, rng),
                         ActMode::Greedy => argmax(lp),
                     };
-                    actions.push(k as u32);
+                    actions.push(k);
                     lps.push(lp[k]);
                 }
                 (Actions::Discrete(actions), lps, values)
@@ -157,7 +157,14 @@ impl ActorCritic {
                     }
                     lps.push(lp as f32);
                 }
-                (Actions::Continuous { values: out, dims }, lps, values)
+                (
+                    Actions::Continuous {
+                        dim: dims,
+                        values: out,
+                    },
+                    lps,
+                    values,
+                )
             }
         }
     }
@@ -175,13 +182,13 @@ impl ActorCritic {
         match (self.spec, actions) {
             (ActionSpec::Discrete(k), ActionsRef::Discrete(a)) => {
                 crate::agent::check_len("actions", a.len(), n)?;
-                if let Some(bad) = a.iter().find(|&&x| x as usize >= k) {
+                if let Some(bad) = a.iter().find(|&&x| x >= k) {
                     return Err(NetworkError::Actions(format!(
                         "action {bad} is outside Discrete({k})"
                     )));
                 }
                 let idx = Tensor::<1, Int>::from_data(
-                    TensorData::new(a.iter().map(|&x| i64::from(x)).collect::<Vec<_>>(), [n]),
+                    TensorData::new(a.iter().map(|&x| x as i64).collect::<Vec<_>>(), [n]),
                     &device,
                 );
                 let dist = Categorical::new(out);

@@ -46,13 +46,7 @@ fn rollout<A: Agent>(
     let mut r = Rollout {
         frames: Vec::new(),
         dones: Vec::new(),
-        actions: match model.action_spec() {
-            ActionSpec::Discrete(_) => Actions::Discrete(Vec::new()),
-            ActionSpec::Continuous(d) => Actions::Continuous {
-                values: Vec::new(),
-                dims: d,
-            },
-        },
+        actions: model.action_spec().no_actions(),
         log_probs: Vec::new(),
         values: Vec::new(),
         glimpse_locations: Vec::new(),
@@ -75,13 +69,7 @@ fn rollout<A: Agent>(
             .unwrap();
         r.frames.extend_from_slice(&frames);
         r.dones.extend_from_slice(&dones);
-        match (&mut r.actions, act.actions) {
-            (Actions::Discrete(all), Actions::Discrete(a)) => all.extend(a),
-            (Actions::Continuous { values: all, .. }, Actions::Continuous { values, .. }) => {
-                all.extend(values)
-            }
-            _ => unreachable!(),
-        }
+        r.actions.append(&act.actions);
         r.log_probs.extend(act.action_log_probs);
         r.values.extend(act.values);
         r.glimpse_locations
@@ -107,7 +95,7 @@ fn replay_matches<A: Agent>(model: &A, envs: usize, steps: usize) {
         num_steps: steps,
         num_envs: envs,
         dones: &r.dones,
-        actions: r.actions.as_ref(),
+        actions: (&r.actions).into(),
         glimpse_locations: model.has_retina().then_some(r.glimpse_locations.as_slice()),
         locations: model
             .has_location_policy()
@@ -196,7 +184,7 @@ fn replay_on_the_autodiff_device_matches_too() {
         num_steps: 4,
         num_envs: 2,
         dones: &r.dones,
-        actions: r.actions.as_ref(),
+        actions: (&r.actions).into(),
         glimpse_locations: Some(&r.glimpse_locations),
         locations: Some(&r.locations),
         initial_state: &initial,
@@ -296,7 +284,7 @@ fn gradients_reach_what_the_spec_says() {
             num_steps: 3,
             num_envs: 2,
             dones: &r.dones,
-            actions: r.actions.as_ref(),
+            actions: (&r.actions).into(),
             glimpse_locations: Some(&r.glimpse_locations),
             locations: Some(&r.locations),
             initial_state: &initial,

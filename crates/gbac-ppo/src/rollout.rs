@@ -81,9 +81,9 @@ impl Rollout {
         let (t, n) = (self.num_steps, self.num_envs);
         let actions = match &self.actions {
             Actions::Discrete(a) => Actions::Discrete(gather(a, t, n, 1, envs)),
-            Actions::Continuous { values, dims } => Actions::Continuous {
-                values: gather(values, t, n, *dims, envs),
-                dims: *dims,
+            Actions::Continuous { dim, values } => Actions::Continuous {
+                dim: *dim,
+                values: gather(values, t, n, *dim, envs),
             },
         };
         Minibatch {
@@ -112,10 +112,7 @@ impl Minibatch {
             num_steps: self.num_steps,
             num_envs: self.envs.len(),
             dones: &self.starts,
-            actions: match &self.actions {
-                Actions::Discrete(a) => ActionsRef::Discrete(a),
-                Actions::Continuous { values, .. } => ActionsRef::Continuous(values),
-            },
+            actions: ActionsRef::from(&self.actions),
             glimpse_locations: (!self.glimpse_locations.is_empty())
                 .then_some(self.glimpse_locations.as_slice()),
             locations: (!self.locations.is_empty()).then_some(self.locations.as_slice()),

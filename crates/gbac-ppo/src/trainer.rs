@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use gbac_envs::VecEnv;
 use gbac_networks::lstm::LstmState;
-use gbac_networks::{ActMode, Actions, Agent, Frames, RecurrentState};
+use gbac_networks::{ActMode, Agent, Frames, RecurrentState};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
@@ -103,18 +103,6 @@ pub struct Trainer<A: Agent + Clone, V: VecEnv> {
     progress: ProgressMode,
     checkpoint_every: u64,
     last_metrics: Option<Metrics>,
-}
-
-fn to_env_actions(actions: &Actions) -> gbac_envs::Actions {
-    match actions {
-        Actions::Discrete(a) => {
-            gbac_envs::Actions::Discrete(a.iter().map(|&x| x as usize).collect())
-        }
-        Actions::Continuous { values, dims } => gbac_envs::Actions::Continuous {
-            dim: *dims,
-            values: values.clone(),
-        },
-    }
 }
 
 fn update_rng(seed: u64, update: u64) -> Xoshiro256PlusPlus {
@@ -555,13 +543,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             frame_len: self.frame_len,
             frames: Vec::with_capacity(t_max * n * self.frame_len),
             starts: Vec::with_capacity(t_max * n),
-            actions: match valid.action_spec() {
-                gbac_networks::ActionSpec::Discrete(_) => Actions::Discrete(Vec::new()),
-                gbac_networks::ActionSpec::Continuous(d) => Actions::Continuous {
-                    values: Vec::new(),
-                    dims: d,
-                },
-            },
+            actions: valid.action_spec().no_actions(),
             log_probs: Vec::new(),
             values: Vec::new(),
             rewards: Vec::new(),
@@ -584,14 +566,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                 ActMode::Sample,
                 rng,
             )?;
-            let env_actions = to_env_actions(&act.actions);
-            match (&mut r.actions, &act.actions) {
-                (Actions::Discrete(all), Actions::Discrete(a)) => all.extend_from_slice(a),
-                (Actions::Continuous { values: all, .. }, Actions::Continuous { values, .. }) => {
-                    all.extend_from_slice(values)
-                }
-                _ => unreachable!("the model's action kind does not change"),
-            }
+            r.actions.append(&act.actions);
             r.log_probs.extend_from_slice(&act.action_log_probs);
             r.values.extend_from_slice(&act.values);
             if let Some(g) = &act.glimpse_locations {
@@ -603,7 +578,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             }
             inference_s += t0.elapsed().as_secs_f64();
             let t1 = Instant::now();
-            let step = self.envs.step(&env_actions)?;
+            let step = self.envs.step(&act.actions)?;
             self.global_step += n as u64;
             let first_reward = r.rewards.len();
             r.rewards.extend_from_slice(step.rewards);

@@ -79,9 +79,7 @@ fn rollout(model: &Gbac, envs: usize, steps: usize) -> Rollout {
         }
         r.frames.extend_from_slice(&frames);
         r.starts.extend_from_slice(&starts);
-        if let (Actions::Discrete(all), Actions::Discrete(a)) = (&mut r.actions, &act.actions) {
-            all.extend_from_slice(a);
-        }
+        r.actions.append(&act.actions);
         r.log_probs.extend_from_slice(&act.action_log_probs);
         r.values.extend_from_slice(&act.values);
         r.glimpse_locations
