@@ -32,6 +32,23 @@ struct Rollout {
     location_log_probs: Vec<f32>,
 }
 
+impl Rollout {
+    /// The recorded steps of `envs` envs as one sequence batch from `initial`.
+    fn batch<'a>(&'a self, envs: usize, initial: &'a RecurrentState) -> SequenceBatch<'a> {
+        let some = |v: &'a [[f32; 2]]| (!v.is_empty()).then_some(v);
+        SequenceBatch {
+            frames: Frames::U8(&self.frames),
+            num_steps: self.dones.len() / envs,
+            num_envs: envs,
+            dones: &self.dones,
+            actions: (&self.actions).into(),
+            glimpse_locations: some(&self.glimpse_locations),
+            locations: some(&self.locations),
+            initial_state: initial,
+        }
+    }
+}
+
 /// `steps` rollout steps of `envs` envs on random frames, dones at a few places.
 fn rollout<A: Agent>(
     model: &A,
@@ -90,18 +107,7 @@ fn to_vec(t: burn::tensor::Tensor<1>) -> Vec<f32> {
 fn replay_matches<A: Agent>(model: &A, envs: usize, steps: usize) {
     let initial = model.initial_state(envs);
     let r = rollout(model, envs, steps, &initial, 11);
-    let batch = SequenceBatch {
-        frames: Frames::U8(&r.frames),
-        num_steps: steps,
-        num_envs: envs,
-        dones: &r.dones,
-        actions: (&r.actions).into(),
-        glimpse_locations: model.has_retina().then_some(r.glimpse_locations.as_slice()),
-        locations: model
-            .has_location_policy()
-            .then_some(r.locations.as_slice()),
-        initial_state: &initial,
-    };
+    let batch = r.batch(envs, &initial);
     let eval = model.evaluate(&batch).unwrap();
     let (lp, v) = (to_vec(eval.action_log_probs), to_vec(eval.values));
     assert_eq!(lp.len(), envs * steps);
@@ -179,16 +185,7 @@ fn replay_on_the_autodiff_device_matches_too() {
     // The autodiff model's own evaluation equals its valid twin's.
     let initial = model.initial_state(2);
     let r = rollout(&model.valid(), 2, 4, &model.valid().initial_state(2), 3);
-    let batch = SequenceBatch {
-        frames: Frames::U8(&r.frames),
-        num_steps: 4,
-        num_envs: 2,
-        dones: &r.dones,
-        actions: (&r.actions).into(),
-        glimpse_locations: Some(&r.glimpse_locations),
-        locations: Some(&r.locations),
-        initial_state: &initial,
-    };
+    let batch = r.batch(2, &initial);
     let lp = to_vec(model.evaluate(&batch).unwrap().action_log_probs);
     for (a, b) in lp.iter().zip(&r.log_probs) {
         assert_abs_diff_eq!(a, b, epsilon = 2e-5);
@@ -279,16 +276,7 @@ fn gradients_reach_what_the_spec_says() {
         let model = config.init(&device).unwrap();
         let r = rollout(&model.valid(), 2, 3, &model.valid().initial_state(2), 4);
         let initial = model.initial_state(2);
-        let batch = SequenceBatch {
-            frames: Frames::U8(&r.frames),
-            num_steps: 3,
-            num_envs: 2,
-            dones: &r.dones,
-            actions: (&r.actions).into(),
-            glimpse_locations: Some(&r.glimpse_locations),
-            locations: Some(&r.locations),
-            initial_state: &initial,
-        };
+        let batch = r.batch(2, &initial);
         let eval = model.evaluate(&batch).unwrap();
         let loss = if location_loss {
             eval.location_log_probs.unwrap().sum()
