@@ -10,6 +10,7 @@
 //! and chooses the device the networks run on.
 //!
 //! - [`envs`]: environments, vectorised stepping, wrappers, native tasks ([`gbac_envs`]).
+//! - [`gym`]: Atari and CarRacing through Python gymnasium or envpool ([`gbac_gym`]).
 //! - [`glimpse`]: the retina, from frames to glimpses ([`gbac_glimpse`]).
 //! - [`networks`]: GBAC and its baselines as burn modules, with their distributions
 //!   ([`gbac_networks`]).
@@ -29,6 +30,10 @@ pub mod device;
 /// Environments: the `Env` and `VecEnv` traits, wrappers, native tasks (re-export of
 /// [`gbac_envs`]).
 pub use gbac_envs as envs;
+
+/// Atari and CarRacing through Python workers, behind the `Env` traits (re-export of
+/// [`gbac_gym`]).
+pub use gbac_gym as gym;
 
 /// The retina: multi-resolution glimpses of frames (re-export of [`gbac_glimpse`]).
 pub use gbac_glimpse as glimpse;

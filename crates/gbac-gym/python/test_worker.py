@@ -1,0 +1,79 @@
+"""Unit tests of the worker's own wrappers (run by tests/python_units.rs)."""
+
+import struct
+import unittest
+
+import numpy as np
+
+import gbac_worker as w
+
+
+class FakeGame:
+    """Frames 1, 2, 3, ... (every pixel equal to the frame number, except pixel 0 which
+    counts down), reward = frame number, done at frame `end`."""
+
+    def __init__(self, end=100):
+        self.t = 0
+        self.end = end
+
+    def step_once(self, action):
+        self.t += 1
+        frame = np.full((2, 2, 3), self.t, dtype=np.uint8)
+        frame[0, 0, 0] = 200 - self.t
+        done = self.t >= self.end
+        return frame, float(self.t), done, False, 3
+
+
+class MaxAndSkipTest(unittest.TestCase):
+    def test_maximum_of_the_last_two_frames_and_summed_reward(self):
+        game, skip = FakeGame(), w.MaxAndSkip(4)
+        frame, reward, terminated, truncated, lives = skip.step(game.step_once, 0)
+        self.assertEqual(game.t, 4)
+        self.assertEqual(reward, 1 + 2 + 3 + 4)
+        self.assertEqual(frame[1, 1, 1], 4)
+        self.assertEqual(frame[0, 0, 0], 200 - 3, "the max of frames 3 and 4")
+        self.assertFalse(terminated or truncated)
+        self.assertEqual(lives, 3)
+
+    def test_an_early_end_returns_the_final_frame_as_is(self):
+        game, skip = FakeGame(end=6), w.MaxAndSkip(4)
+        skip.step(game.step_once, 0)
+        frame, reward, terminated, _, _ = skip.step(game.step_once, 0)
+        self.assertTrue(terminated)
+        self.assertEqual(game.t, 6)
+        self.assertEqual(reward, 5 + 6)
+        self.assertEqual(frame[0, 0, 0], 200 - 6, "not pooled with a stale frame")
+
+    def test_skip_one_is_the_plain_step(self):
+        game, skip = FakeGame(), w.MaxAndSkip(1)
+        frame, reward, _, _, _ = skip.step(game.step_once, 0)
+        self.assertEqual((game.t, reward, frame[0, 0, 0]), (1, 1.0, 199))
+
+
+class HelpersTest(unittest.TestCase):
+    def test_clip_action_maps_nan_to_zero_then_clips(self):
+        low, high = np.array([-1, 0, 0], np.float32), np.ones(3, np.float32)
+        got = w._clip_action(np.array([np.nan, 2.0, -3.0], np.float32), low, high)
+        np.testing.assert_array_equal(got, [0.0, 1.0, 0.0])
+
+    def test_envpool_ids(self):
+        self.assertEqual(w._envpool_task("PongNoFrameskip-v4"), "Pong-v5")
+        self.assertEqual(w._envpool_task("ALE/SpaceInvaders-v5"), "SpaceInvaders-v5")
+        self.assertEqual(w._envpool_task("Breakout-v5"), "Breakout-v5")
+
+    def test_close_matches(self):
+        names = ["PongNoFrameskip-v4", "Pong-v5", "CarRacing-v3"]
+        self.assertIn("PongNoFrameskip-v4", w._close_matches("PongNoFrameSkip-v4", names))
+
+    def test_opencv_gray_matches_the_rust_doc_example(self):
+        rgb = np.array([[[255, 0, 0], [0, 255, 0], [0, 0, 255], [10, 20, 30]]], np.uint8)
+        self.assertEqual(w._opencv_gray(rgb, "hwc").tolist(), [[76, 150, 29, 18]])
+
+    def test_step_record_layout(self):
+        self.assertEqual(w.STEP_REPLY.size, 31)
+        packed = w.STEP_REPLY.pack(1.5, True, False, -1, True, -21.0, 3056)
+        self.assertEqual(struct.unpack("<dBBiBdQ", packed), (1.5, 1, 0, -1, 1, -21.0, 3056))
+
+
+if __name__ == "__main__":
+    unittest.main()

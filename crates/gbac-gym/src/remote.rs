@@ -1,0 +1,149 @@
+//! The Python half of one game as an [`Env`].
+
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use gbac_envs::{Action, ActionSpace, Env, EnvError, Info, ObservationSpec, Reset, Step};
+
+use crate::worker::{GameSpec, Worker};
+
+/// The part of a game that runs in a Python worker, as an [`Env`]: for Atari the raw
+/// emulator with whole-game episode statistics, no-op resets and max-and-skip; for
+/// CarRacing the Box2D game with action clipping and max-and-skip. Frames are RGB
+/// `[3, H, W]`.
+///
+/// [`GymConfig::build_env`](crate::GymConfig::build_env) puts gbac's Rust wrappers on top;
+/// [`GymConfig::build_game`](crate::GymConfig::build_game) gives this alone.
+///
+/// Continuous actions are clipped into the space by the worker (NaN to 0 first), so any
+/// finite or NaN vector of the right length can be stepped.
+pub struct RemoteEnv {
+    worker: Arc<Mutex<Worker>>,
+    slot: u32,
+    spec: ObservationSpec,
+    space: ActionSpace,
+    meanings: Vec<String>,
+    frame: Vec<u8>,
+    lives: Option<u32>,
+    is_reset: bool,
+}
+
+impl std::fmt::Debug for RemoteEnv {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RemoteEnv")
+            .field("slot", &self.slot)
+            .field("spec", &self.spec)
+            .field("space", &self.space)
+            .finish_non_exhaustive()
+    }
+}
+
+impl RemoteEnv {
+    pub(crate) fn new(worker: Arc<Mutex<Worker>>, spec: &GameSpec) -> Result<Self, EnvError> {
+        let obs = spec.observation_spec()?;
+        Ok(Self {
+            worker,
+            slot: spec.slot,
+            spec: obs,
+            space: spec.action_space()?,
+            meanings: spec.meanings.clone(),
+            frame: vec![0; obs.len()],
+            lives: None,
+            is_reset: false,
+        })
+    }
+
+    /// The last frame the game returned, `[C, H, W]`.
+    pub fn frame(&self) -> &[u8] {
+        &self.frame
+    }
+
+    /// The worker's process id (for diagnostics).
+    pub fn worker_pid(&self) -> u32 {
+        self.lock().pid()
+    }
+
+    fn lock(&self) -> MutexGuard<'_, Worker> {
+        self.worker.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn check(&self, action: Action<'_>) -> Result<(), EnvError> {
+        match (&self.space, action) {
+            // The worker clips continuous actions; only their length must fit.
+            (ActionSpace::Box { low, .. }, Action::Continuous(a)) if a.len() == low.len() => Ok(()),
+            _ => self.space.check(action),
+        }
+    }
+}
+
+impl Env for RemoteEnv {
+    fn observation_spec(&self) -> ObservationSpec {
+        self.spec
+    }
+
+    fn action_space(&self) -> &ActionSpace {
+        &self.space
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Result<Reset<'_>, EnvError> {
+        self.is_reset = false;
+        let lives = {
+            let worker = Arc::clone(&self.worker);
+            let mut worker = worker.lock().unwrap_or_else(|p| p.into_inner());
+            worker.reset_now(self.slot, seed, &mut self.frame)?
+        };
+        self.lives = lives;
+        self.is_reset = true;
+        Ok(Reset {
+            observation: &self.frame,
+            info: Info::with_lives(lives),
+        })
+    }
+
+    fn step(&mut self, action: Action<'_>) -> Result<Step<'_>, EnvError> {
+        if !self.is_reset {
+            return Err(EnvError::NotReset);
+        }
+        self.check(action)?;
+        let record = {
+            let worker = Arc::clone(&self.worker);
+            let mut worker = worker.lock().unwrap_or_else(|p| p.into_inner());
+            match worker.take_pending(self.slot) {
+                Some(pending) => {
+                    if !pending.action.matches(action) {
+                        return Err(EnvError::Backend(format!(
+                            "the step run ahead for this env was for {:?}, the env was stepped \
+                             with {action:?}: a wrapper between the batch and the game changed \
+                             the action",
+                            pending.action
+                        )));
+                    }
+                    let old = std::mem::replace(&mut self.frame, pending.frame);
+                    worker.recycle(old);
+                    pending.record
+                }
+                None => worker.step_now(self.slot, action, &mut self.frame)?,
+            }
+        };
+        self.lives = record.lives;
+        if record.terminated || record.truncated {
+            self.is_reset = false;
+        }
+        let mut info = Info::with_lives(record.lives);
+        info.episode = record.episode;
+        Ok(Step {
+            observation: &self.frame,
+            reward: record.reward,
+            terminated: record.terminated,
+            truncated: record.truncated,
+            info,
+        })
+    }
+
+    fn lives(&self) -> Option<u32> {
+        self.lives
+    }
+
+    fn action_meanings(&self) -> Vec<String> {
+        self.meanings.clone()
+    }
+}

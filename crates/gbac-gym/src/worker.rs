@@ -1,0 +1,614 @@
+//! One Python worker process and the Rust half of its protocol (the Python half is
+//! `python/gbac_worker.py`).
+//!
+//! Request: `u32 length | u8 opcode | body`; reply: `u32 length | u8 status | body`, all
+//! little-endian. Every read has a deadline; a worker that raised, died or stopped
+//! answering becomes an [`EnvError::Backend`] with its label and last stderr lines.
+
+use std::collections::VecDeque;
+use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use gbac_envs::{Action, ActionSpace, EnvError, EpisodeStats, ObservationSpec};
+use serde::Deserialize;
+
+use crate::python::{Python, last_lines};
+
+const PROTOCOL: u32 = 1;
+const OP_HELLO: u8 = 0;
+const OP_MAKE: u8 = 1;
+const OP_RESET: u8 = 2;
+const OP_STEP: u8 = 3;
+const OP_CLOSE: u8 = 4;
+const STATUS_OK: u8 = 0;
+
+/// Bytes of a step record before its frame: `<dBBiBdQ`.
+const STEP_RECORD: usize = 31;
+/// Bytes of a reset record before its frame: `<i`.
+const RESET_RECORD: usize = 4;
+/// Pipe buffers asked of the kernel: a few full-frame RGB replies fit without a wake-up.
+const PIPE_SIZE: usize = 1 << 20;
+/// Stderr lines kept for error reports.
+const STDERR_LINES: usize = 40;
+/// Starting Python and importing the emulators can take a while on a cold machine.
+pub(crate) const STARTUP_TIMEOUT: Duration = Duration::from_secs(120);
+
+/// How a worker lays out its frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub(crate) enum Layout {
+    /// `[H, W, C]`, as gymnasium's image observations.
+    Hwc,
+    /// `[C, H, W]`, as envpool's Atari observations and gbac's frames.
+    Chw,
+}
+
+/// What a worker says of a game it made.
+#[derive(Debug, Clone, Deserialize)]
+pub(crate) struct GameSpec {
+    pub slot: u32,
+    pub layout: Layout,
+    pub shape: Vec<usize>,
+    pub action: ActionJson,
+    pub meanings: Vec<String>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+pub(crate) enum ActionJson {
+    Discrete { discrete: usize },
+    Box { low: Vec<f32>, high: Vec<f32> },
+}
+
+impl GameSpec {
+    /// The frame shape as gbac's `[C, H, W]`.
+    pub fn observation_spec(&self) -> Result<ObservationSpec, EnvError> {
+        let dims = match (self.layout, self.shape.as_slice()) {
+            (Layout::Hwc, &[h, w, c]) => (c, h, w),
+            (Layout::Hwc, &[h, w]) => (1, h, w),
+            (Layout::Chw, &[c, h, w]) => (c, h, w),
+            _ => {
+                return Err(EnvError::Backend(format!(
+                    "the worker's game has observations of shape {:?}; gbac needs images",
+                    self.shape
+                )));
+            }
+        };
+        Ok(ObservationSpec::new(dims.0, dims.1, dims.2))
+    }
+
+    /// The action space.
+    pub fn action_space(&self) -> Result<ActionSpace, EnvError> {
+        match &self.action {
+            ActionJson::Discrete { discrete } => Ok(ActionSpace::Discrete(*discrete)),
+            ActionJson::Box { low, high } => ActionSpace::continuous(low.clone(), high.clone()),
+        }
+    }
+}
+
+/// A step's result besides its frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct StepRecord {
+    pub reward: f32,
+    pub terminated: bool,
+    pub truncated: bool,
+    pub lives: Option<u32>,
+    pub episode: Option<EpisodeStats>,
+}
+
+/// An action as sent, to check that the env above consumes the step that was run for it.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum SentAction {
+    Discrete(usize),
+    Continuous(Vec<u32>),
+}
+
+impl SentAction {
+    pub fn of(action: Action<'_>) -> Self {
+        match action {
+            Action::Discrete(a) => Self::Discrete(a),
+            Action::Continuous(a) => Self::Continuous(a.iter().map(|v| v.to_bits()).collect()),
+        }
+    }
+
+    pub fn matches(&self, action: Action<'_>) -> bool {
+        match (self, action) {
+            (Self::Discrete(a), Action::Discrete(b)) => *a == b,
+            (Self::Continuous(a), Action::Continuous(b)) => {
+                a.len() == b.len() && a.iter().zip(b).all(|(x, y)| *x == y.to_bits())
+            }
+            _ => false,
+        }
+    }
+}
+
+/// A step run ahead for a slot (by a batched step), waiting for its env to take it.
+#[derive(Debug)]
+pub(crate) struct Pending {
+    pub action: SentAction,
+    pub record: StepRecord,
+    pub frame: Vec<u8>,
+}
+
+/// What the reads of one reply need to know of each slot.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SlotShape {
+    pub spec: ObservationSpec,
+    pub layout: Layout,
+}
+
+/// A running worker process.
+pub(crate) struct Worker {
+    child: Child,
+    stdin: ChildStdin,
+    stdout: ChildStdout,
+    stderr: Arc<Mutex<VecDeque<String>>>,
+    label: String,
+    timeout: Duration,
+    request: Vec<u8>,
+    reply: Vec<u8>,
+    /// Why the worker cannot be used any more, once it failed.
+    broken: Option<String>,
+    /// Per slot: its frame shape and a step run ahead for it.
+    pub slots: Vec<SlotShape>,
+    pub pending: Vec<Option<Pending>>,
+    spare_frames: Vec<Vec<u8>>,
+    pid: u32,
+}
+
+impl std::fmt::Debug for Worker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Worker")
+            .field("label", &self.label)
+            .field("pid", &self.pid)
+            .field("slots", &self.slots.len())
+            .finish_non_exhaustive()
+    }
+}
+
+#[derive(Debug, Deserialize)]
+struct Hello {
+    protocol: u32,
+}
+
+/// Why a read failed, before it becomes an error message.
+enum ReadFail {
+    Eof,
+    Timeout,
+    Io(std::io::Error),
+}
+
+impl Worker {
+    /// Starts `python` on the worker script (without waiting for it: see [`Worker::hello`]).
+    pub fn spawn(python: &Python, label: String, timeout: Duration) -> Result<Self, EnvError> {
+        let script = Python::worker_script()?;
+        let mut child = Command::new(python.executable())
+            .arg(&script)
+            .env("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+            .env("SDL_VIDEODRIVER", "dummy")
+            .env("SDL_AUDIODRIVER", "dummy")
+            .env("PYTHONUNBUFFERED", "1")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| {
+                EnvError::Backend(format!(
+                    "cannot start Python {} for {label}: {e}",
+                    python.executable().display()
+                ))
+            })?;
+        let stdin = child.stdin.take().expect("piped stdin");
+        let stdout = child.stdout.take().expect("piped stdout");
+        let stderr = child.stderr.take().expect("piped stderr");
+        #[cfg(target_os = "linux")]
+        {
+            // Best effort: the default 64 KiB pipe splits every full frame in two.
+            let _ = rustix::pipe::fcntl_setpipe_size(&stdin, PIPE_SIZE);
+            let _ = rustix::pipe::fcntl_setpipe_size(&stdout, PIPE_SIZE);
+        }
+        rustix::io::ioctl_fionbio(&stdout, true)
+            .map_err(|e| EnvError::Backend(format!("cannot set up {label}'s pipe: {e}")))?;
+        let tail = Arc::new(Mutex::new(VecDeque::with_capacity(STDERR_LINES)));
+        let echo = std::env::var_os("GBAC_GYM_VERBOSE").is_some_and(|v| v != "0");
+        let sink = Arc::clone(&tail);
+        let name = label.clone();
+        std::thread::Builder::new()
+            .name(format!("gbac-gym stderr {label}"))
+            .spawn(move || {
+                for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                    if echo {
+                        eprintln!("[{name}] {line}");
+                    }
+                    let mut tail = sink.lock().unwrap_or_else(|p| p.into_inner());
+                    if tail.len() == STDERR_LINES {
+                        tail.pop_front();
+                    }
+                    tail.push_back(line);
+                }
+            })
+            .map_err(|e| EnvError::Backend(format!("cannot start a thread for {label}: {e}")))?;
+        let pid = child.id();
+        Ok(Self {
+            child,
+            stdin,
+            stdout,
+            stderr: tail,
+            label,
+            timeout,
+            request: Vec::new(),
+            reply: Vec::new(),
+            broken: None,
+            slots: Vec::new(),
+            pending: Vec::new(),
+            spare_frames: Vec::new(),
+            pid,
+        })
+    }
+
+    /// The worker's process id.
+    pub fn pid(&self) -> u32 {
+        self.pid
+    }
+
+    /// Sends the greeting (pipelined: read the answer with [`Worker::hello_reply`]).
+    pub fn hello(&mut self) -> Result<(), EnvError> {
+        self.send(OP_HELLO, |_| {})
+    }
+
+    /// Reads the greeting's answer and checks the protocol version.
+    pub fn hello_reply(&mut self) -> Result<(), EnvError> {
+        self.recv(STARTUP_TIMEOUT)?;
+        let hello: Hello = serde_json::from_slice(&self.reply)
+            .map_err(|e| self.fail(format!("answered the greeting with something else ({e})")))?;
+        if hello.protocol != PROTOCOL {
+            return Err(self.fail(format!(
+                "speaks protocol {}, this gbac-gym {PROTOCOL}: its script is stale",
+                hello.protocol
+            )));
+        }
+        Ok(())
+    }
+
+    /// Sends a request to make a game (pipelined: read it with [`Worker::make_reply`]).
+    pub fn make(&mut self, config: &serde_json::Value) -> Result<(), EnvError> {
+        let json = config.to_string();
+        self.send(OP_MAKE, |buf| buf.extend_from_slice(json.as_bytes()))
+    }
+
+    /// Reads a made game's spec and registers its slot.
+    pub fn make_reply(&mut self) -> Result<GameSpec, EnvError> {
+        self.recv(STARTUP_TIMEOUT)?;
+        let spec: GameSpec = serde_json::from_slice(&self.reply)
+            .map_err(|e| self.fail(format!("described its game unreadably ({e})")))?;
+        let shape = SlotShape {
+            spec: spec.observation_spec()?,
+            layout: spec.layout,
+        };
+        if spec.slot as usize != self.slots.len() {
+            return Err(self.fail(format!("numbered its game {}", spec.slot)));
+        }
+        self.slots.push(shape);
+        self.pending.push(None);
+        Ok(spec)
+    }
+
+    /// Resets one slot now, writing its first frame into `frame`; returns its lives.
+    pub fn reset_now(
+        &mut self,
+        slot: u32,
+        seed: Option<u64>,
+        frame: &mut [u8],
+    ) -> Result<Option<u32>, EnvError> {
+        self.pending[slot as usize] = None;
+        self.send(OP_RESET, |buf| {
+            buf.extend_from_slice(&1u32.to_le_bytes());
+            buf.extend_from_slice(&slot.to_le_bytes());
+            buf.push(u8::from(seed.is_some()));
+            buf.extend_from_slice(&seed.unwrap_or(0).to_le_bytes());
+        })?;
+        let timeout = self.timeout;
+        self.recv(timeout)?;
+        let shape = self.slots[slot as usize];
+        let need = RESET_RECORD + shape.spec.len();
+        if self.reply.len() != need {
+            return Err(self.fail(format!(
+                "sent a reset of {} bytes, {need} expected",
+                self.reply.len()
+            )));
+        }
+        let lives = i32::from_le_bytes(self.reply[..4].try_into().expect("4 bytes"));
+        copy_frame(shape, &self.reply[RESET_RECORD..], frame);
+        Ok(u32::try_from(lives).ok())
+    }
+
+    /// Sends one step for each `(slot, action)` (pipelined: read with [`Worker::step_reply`]).
+    pub fn send_steps(&mut self, items: &[(u32, Action<'_>)]) -> Result<(), EnvError> {
+        self.send(OP_STEP, |buf| {
+            buf.extend_from_slice(&(items.len() as u32).to_le_bytes());
+            for (slot, action) in items {
+                buf.extend_from_slice(&slot.to_le_bytes());
+                match action {
+                    Action::Discrete(a) => buf.extend_from_slice(&(*a as i32).to_le_bytes()),
+                    Action::Continuous(v) => {
+                        for x in *v {
+                            buf.extend_from_slice(&x.to_le_bytes());
+                        }
+                    }
+                }
+            }
+        })
+    }
+
+    /// Reads the reply to [`Worker::send_steps`], keeping each slot's result as pending.
+    pub fn recv_steps(&mut self, items: &[(u32, Action<'_>)]) -> Result<(), EnvError> {
+        let timeout = self.timeout;
+        self.recv(timeout)?;
+        let mut offset = 0;
+        for &(slot, action) in items {
+            let shape = self.slots[slot as usize];
+            let record = self.parse_step(offset, shape)?;
+            let mut frame = self
+                .spare_frames
+                .pop()
+                .filter(|f| f.len() == shape.spec.len())
+                .unwrap_or_else(|| vec![0; shape.spec.len()]);
+            let start = offset + STEP_RECORD;
+            copy_frame(
+                shape,
+                &self.reply[start..start + shape.spec.len()],
+                &mut frame,
+            );
+            offset = start + shape.spec.len();
+            self.pending[slot as usize] = Some(Pending {
+                action: SentAction::of(action),
+                record,
+                frame,
+            });
+        }
+        if offset != self.reply.len() {
+            return Err(self.fail(format!(
+                "sent {} bytes of steps, {offset} expected",
+                self.reply.len()
+            )));
+        }
+        Ok(())
+    }
+
+    /// Steps one slot now, writing its frame into `frame`.
+    pub fn step_now(
+        &mut self,
+        slot: u32,
+        action: Action<'_>,
+        frame: &mut [u8],
+    ) -> Result<StepRecord, EnvError> {
+        self.pending[slot as usize] = None;
+        self.send_steps(&[(slot, action)])?;
+        let timeout = self.timeout;
+        self.recv(timeout)?;
+        let shape = self.slots[slot as usize];
+        if self.reply.len() != STEP_RECORD + shape.spec.len() {
+            return Err(self.fail(format!("sent a step of {} bytes", self.reply.len())));
+        }
+        let record = self.parse_step(0, shape)?;
+        copy_frame(shape, &self.reply[STEP_RECORD..], frame);
+        Ok(record)
+    }
+
+    /// Takes the step run ahead for `slot`, if any.
+    pub fn take_pending(&mut self, slot: u32) -> Option<Pending> {
+        self.pending[slot as usize].take()
+    }
+
+    /// Gives a frame buffer back for later pending steps.
+    pub fn recycle(&mut self, frame: Vec<u8>) {
+        if self.spare_frames.len() < self.slots.len() {
+            self.spare_frames.push(frame);
+        }
+    }
+
+    /// Forgets every step run ahead (after an error, the batch is reset).
+    pub fn clear_pending(&mut self) {
+        for p in &mut self.pending {
+            *p = None;
+        }
+    }
+
+    fn parse_step(&mut self, offset: usize, shape: SlotShape) -> Result<StepRecord, EnvError> {
+        let end = offset + STEP_RECORD + shape.spec.len();
+        if self.reply.len() < end {
+            return Err(self.fail(format!(
+                "sent a step reply of {} bytes, at least {end} expected",
+                self.reply.len()
+            )));
+        }
+        let r = &self.reply[offset..offset + STEP_RECORD];
+        let f64_at = |i: usize| f64::from_le_bytes(r[i..i + 8].try_into().expect("8 bytes"));
+        let lives = i32::from_le_bytes(r[10..14].try_into().expect("4 bytes"));
+        let length = u64::from_le_bytes(r[23..31].try_into().expect("8 bytes"));
+        Ok(StepRecord {
+            reward: f64_at(0) as f32,
+            terminated: r[8] != 0,
+            truncated: r[9] != 0,
+            lives: u32::try_from(lives).ok(),
+            episode: (r[14] != 0).then(|| EpisodeStats {
+                episode_return: f64_at(15),
+                length,
+            }),
+        })
+    }
+
+    /// Writes one request.
+    fn send(&mut self, op: u8, body: impl FnOnce(&mut Vec<u8>)) -> Result<(), EnvError> {
+        if let Some(why) = &self.broken {
+            return Err(EnvError::Backend(why.clone()));
+        }
+        self.request.clear();
+        self.request.extend_from_slice(&[0; 4]);
+        self.request.push(op);
+        body(&mut self.request);
+        let len = (self.request.len() - 4) as u32;
+        self.request[..4].copy_from_slice(&len.to_le_bytes());
+        if let Err(e) = self.stdin.write_all(&self.request) {
+            return Err(self.died(&format!("could not be written to ({e})")));
+        }
+        Ok(())
+    }
+
+    /// Reads one reply into `self.reply`; an error status becomes the worker's message.
+    fn recv(&mut self, timeout: Duration) -> Result<(), EnvError> {
+        if let Some(why) = &self.broken {
+            return Err(EnvError::Backend(why.clone()));
+        }
+        let deadline = Instant::now() + timeout;
+        let mut header = [0u8; 5];
+        self.read_exact_until(&mut header, deadline, timeout)?;
+        let len = u32::from_le_bytes(header[..4].try_into().expect("4 bytes")) as usize;
+        let mut reply = std::mem::take(&mut self.reply);
+        reply.resize(len.saturating_sub(1), 0);
+        let read = self.read_exact_until(&mut reply, deadline, timeout);
+        self.reply = reply;
+        read?;
+        if header[4] != STATUS_OK {
+            // The worker survives its exceptions: only this request failed.
+            return Err(EnvError::Backend(format!(
+                "{} raised in Python:\n{}",
+                self.label,
+                String::from_utf8_lossy(&self.reply).trim_end()
+            )));
+        }
+        Ok(())
+    }
+
+    fn read_exact_until(
+        &mut self,
+        buf: &mut [u8],
+        deadline: Instant,
+        timeout: Duration,
+    ) -> Result<(), EnvError> {
+        match read_exact(&mut self.stdout, buf, deadline) {
+            Ok(()) => Ok(()),
+            Err(ReadFail::Eof) => Err(self.died("closed its pipe")),
+            Err(ReadFail::Io(e)) => Err(self.died(&format!("could not be read ({e})"))),
+            Err(ReadFail::Timeout) => {
+                let why = format!(
+                    "{} sent no reply within {:.1} s (stuck, or far slower than expected); \
+                     raise GymConfig::timeout if it is only slow.{}",
+                    self.label,
+                    timeout.as_secs_f64(),
+                    self.stderr_report()
+                );
+                self.broken = Some(why.clone());
+                Err(EnvError::Backend(why))
+            }
+        }
+    }
+
+    /// Marks the worker broken, with its exit status if it has one and its last stderr.
+    fn died(&mut self, what: &str) -> EnvError {
+        // Give the process a moment to finish dying so its status and last words are in.
+        let mut status = None;
+        for _ in 0..50 {
+            if let Ok(Some(s)) = self.child.try_wait() {
+                status = Some(s);
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+        let status = status.map_or_else(|| "still running".to_owned(), |s| s.to_string());
+        let why = format!(
+            "{} (pid {}) died: it {what}; process status: {status}.{}",
+            self.label,
+            self.pid,
+            self.stderr_report()
+        );
+        self.broken = Some(why.clone());
+        EnvError::Backend(why)
+    }
+
+    fn fail(&mut self, what: String) -> EnvError {
+        let why = format!("{} {what}", self.label);
+        self.broken = Some(why.clone());
+        EnvError::Backend(why)
+    }
+
+    fn stderr_report(&self) -> String {
+        let tail = self.stderr.lock().unwrap_or_else(|p| p.into_inner());
+        if tail.is_empty() {
+            " It wrote nothing to stderr.".into()
+        } else {
+            let text = tail.iter().cloned().collect::<Vec<_>>().join("\n");
+            format!(" Its last stderr lines:\n{}", last_lines(&text, 15))
+        }
+    }
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        if self.broken.is_none() {
+            let _ = self.send(OP_CLOSE, |_| {});
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Reads exactly `buf.len()` bytes from a non-blocking pipe, waiting with `poll` until
+/// `deadline`.
+fn read_exact(pipe: &mut ChildStdout, buf: &mut [u8], deadline: Instant) -> Result<(), ReadFail> {
+    use rustix::event::{PollFd, PollFlags, Timespec, poll};
+
+    let mut filled = 0;
+    while filled < buf.len() {
+        match pipe.read(&mut buf[filled..]) {
+            Ok(0) => return Err(ReadFail::Eof),
+            Ok(n) => filled += n,
+            Err(e) if e.kind() == ErrorKind::WouldBlock => {
+                let left = deadline.saturating_duration_since(Instant::now());
+                if left.is_zero() {
+                    return Err(ReadFail::Timeout);
+                }
+                let timeout = Timespec {
+                    tv_sec: left.as_secs() as _,
+                    tv_nsec: left.subsec_nanos().into(),
+                };
+                let mut fds = [PollFd::new(&*pipe, PollFlags::IN)];
+                match poll(&mut fds, Some(&timeout)) {
+                    Ok(_) | Err(rustix::io::Errno::INTR) => {}
+                    Err(e) => return Err(ReadFail::Io(e.into())),
+                }
+            }
+            Err(e) if e.kind() == ErrorKind::Interrupted => {}
+            Err(e) => return Err(ReadFail::Io(e)),
+        }
+    }
+    Ok(())
+}
+
+/// Copies a frame from the worker's layout into gbac's `[C, H, W]`.
+fn copy_frame(shape: SlotShape, src: &[u8], dst: &mut [u8]) {
+    let spec = shape.spec;
+    match (shape.layout, spec.channels) {
+        (Layout::Chw, _) | (_, 1) => dst.copy_from_slice(src),
+        (Layout::Hwc, 3) => {
+            let (r, gb) = dst.split_at_mut(spec.plane_len());
+            let (g, b) = gb.split_at_mut(spec.plane_len());
+            for (((px, r), g), b) in src.chunks_exact(3).zip(r).zip(g).zip(b) {
+                *r = px[0];
+                *g = px[1];
+                *b = px[2];
+            }
+        }
+        (Layout::Hwc, c) => {
+            let plane = spec.plane_len();
+            for (p, px) in src.chunks_exact(c).enumerate() {
+                for (ch, &v) in px.iter().enumerate() {
+                    dst[ch * plane + p] = v;
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,77 @@
+//! The envpool backend behind the same traits and the same stack.
+
+mod common;
+
+use gbac_envs::{Action, ActionSpace, Actions, Env, ObservationSpec, VecEnv};
+use gbac_gym::{Backend, GymConfig};
+
+#[test]
+fn envpool_pong_has_the_same_spaces_and_plays_whole_games() {
+    let Some(py) = common::python(Backend::Envpool) else {
+        return;
+    };
+    let config = GymConfig::atari("PongNoFrameskip-v4")
+        .with_backend(Backend::Envpool)
+        .with_python(py.executable());
+    let mut envs = config.clone().with_num_envs(2).build().unwrap();
+    assert_eq!(envs.observation_spec(), ObservationSpec::new(1, 210, 160));
+    assert_eq!(envs.action_space(), &ActionSpace::Discrete(6));
+    assert_eq!(envs.envs()[0].action_meanings()[1], "FIRE");
+    let first = envs.reset(3).unwrap().to_vec();
+    assert_eq!(envs.reset(3).unwrap(), &first[..], "seeded resets repeat");
+    let mut games = 0;
+    for _ in 0..1200 {
+        let step = envs.step(&Actions::Discrete(vec![0, 0])).unwrap();
+        for (i, info) in step.infos.iter().enumerate() {
+            if let Some(stats) = info.episode {
+                assert!(step.done(i));
+                assert_eq!(
+                    stats.episode_return, -21.0,
+                    "a still paddle loses every point"
+                );
+                assert!(stats.length > 2000, "{stats:?}: emulator frames");
+                games += 1;
+            }
+        }
+        assert!(step.rewards.iter().all(|r| [-1.0, 0.0, 1.0].contains(r)));
+    }
+    assert!(games >= 2, "both envs finished a game");
+}
+
+#[test]
+fn envpool_car_racing_steps_to_its_time_limit() {
+    let Some(py) = common::python(Backend::Envpool) else {
+        return;
+    };
+    let config = GymConfig::car_racing()
+        .with_backend(Backend::Envpool)
+        .with_python(py.executable());
+    let mut env = config.build_env().unwrap();
+    assert_eq!(env.observation_spec(), ObservationSpec::new(1, 96, 96));
+    env.reset(Some(1)).unwrap();
+    let mut steps = 0;
+    let stats = loop {
+        let step = env.step(Action::Continuous(&[0.0, 0.3, f32::NAN])).unwrap();
+        steps += 1;
+        if step.done() {
+            break step.info.episode.unwrap();
+        }
+    };
+    assert_eq!(stats.length, steps);
+    assert!(steps <= 250);
+}
+
+#[test]
+fn envpool_unknown_ids_name_close_matches() {
+    let Some(py) = common::python(Backend::Envpool) else {
+        return;
+    };
+    let err = GymConfig::atari("Pongg-v5")
+        .with_backend(Backend::Envpool)
+        .with_python(py.executable())
+        .build_game()
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("unknown envpool env id 'Pongg-v5'"), "{err}");
+    assert!(err.contains("Pong-v5"), "{err}");
+}
