@@ -16,6 +16,8 @@
 //!   ([`gbac_networks`]).
 //! - [`ppo`]: PPO with the action and location policies, the trainer ([`gbac_ppo`]).
 //! - [`device`]: the default compute device (burn-flex on the CPU).
+//! - [`experiment`]: the paper's experiments as commands: train, test, seeds, glimpse
+//!   sweeps, reports (what the `pong`, `space_invaders`, `car_racing` and `catch` examples run).
 //!
 //! ```
 //! use gbac::glimpse::{FrameShape, Retina, RetinaConfig};
@@ -26,6 +28,7 @@
 #![warn(missing_docs)]
 
 pub mod device;
+pub mod experiment;
 
 /// Environments: the `Env` and `VecEnv` traits, wrappers, native tasks (re-export of
 /// [`gbac_envs`]).

@@ -396,3 +396,37 @@ impl<E: Env> VecEnv for ThreadedVecEnv<E> {
         Ok(())
     }
 }
+
+impl<V: VecEnv + ?Sized> VecEnv for Box<V> {
+    fn num_envs(&self) -> usize {
+        (**self).num_envs()
+    }
+
+    fn observation_spec(&self) -> ObservationSpec {
+        (**self).observation_spec()
+    }
+
+    fn action_space(&self) -> &ActionSpace {
+        (**self).action_space()
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<&[u8], EnvError> {
+        (**self).reset(seed)
+    }
+
+    fn step(&mut self, actions: &Actions) -> Result<VecStep<'_>, EnvError> {
+        (**self).step(actions)
+    }
+
+    fn observations(&self) -> &[u8] {
+        (**self).observations()
+    }
+
+    fn save_state(&self) -> Option<Vec<u8>> {
+        (**self).save_state()
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        (**self).load_state(state)
+    }
+}

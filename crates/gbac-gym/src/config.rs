@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Duration;
 
 use gbac_envs::wrappers::{
-    ClipReward, EpisodeStatistics, EpisodicLife, FireReset, Grayscale, GrayscaleMethod,
+    ClipReward, EpisodeStatistics, EpisodicLife, FireReset, FrameStack, Grayscale, GrayscaleMethod,
     NormalizeReward, Resize, has_fire_action,
 };
 use gbac_envs::{Env, EnvError};
@@ -132,6 +132,8 @@ pub struct GymConfig {
     pub grayscale: Option<GrayscaleMethod>,
     /// CarRacing: normalise returns with this discount (gymnasium's `NormalizeReward`).
     pub normalize_reward: Option<f64>,
+    /// Stack this many frames as channels (the PPO baseline's 4), on top of the stack.
+    pub frame_stack: Option<usize>,
     /// Extra keyword arguments for `gymnasium.make` (or `envpool.make`), as JSON.
     pub make_kwargs: serde_json::Map<String, serde_json::Value>,
     /// How long a worker may take to answer a request before it is reported stuck.
@@ -157,6 +159,7 @@ impl GymConfig {
             resize: None,
             grayscale: Some(GrayscaleMethod::OpenCv),
             normalize_reward: None,
+            frame_stack: None,
             make_kwargs: serde_json::Map::new(),
             timeout: Duration::from_secs(60),
             python: None,
@@ -212,6 +215,12 @@ impl GymConfig {
     /// The same resized to `[height, width]`.
     pub fn with_resize(mut self, size: [usize; 2]) -> Self {
         self.resize = Some(size);
+        self
+    }
+
+    /// The same with `k` frames stacked as channels.
+    pub fn with_frame_stack(mut self, k: usize) -> Self {
+        self.frame_stack = Some(k);
         self
     }
 
@@ -403,6 +412,9 @@ impl GymConfig {
         }
         if let Some(gamma) = self.normalize_reward {
             env = Box::new(NormalizeReward::new(env, gamma)?);
+        }
+        if let Some(k) = self.frame_stack {
+            env = Box::new(FrameStack::new(env, k)?);
         }
         Ok(env)
     }

@@ -107,6 +107,36 @@ impl RecurrentState {
         }
     }
 
+    /// The states of `parts` stacked in order, as one batch (`lstm` rows concatenated).
+    ///
+    /// # Panics
+    /// If `parts` is empty or the parts have different numbers of LSTMs.
+    pub fn cat(parts: Vec<RecurrentState>) -> Self {
+        assert!(!parts.is_empty(), "nothing to concatenate");
+        let lstms = parts[0].lstm.len();
+        let mut location = Vec::new();
+        let mut columns: Vec<(Vec<Tensor<2>>, Vec<Tensor<2>>)> =
+            vec![(Vec::new(), Vec::new()); lstms];
+        for part in parts {
+            assert_eq!(part.lstm.len(), lstms, "states of different models");
+            location.extend(part.location);
+            for (k, s) in part.lstm.into_iter().enumerate() {
+                columns[k].0.push(s.h);
+                columns[k].1.push(s.c);
+            }
+        }
+        Self {
+            lstm: columns
+                .into_iter()
+                .map(|(h, c)| LstmState {
+                    h: Tensor::cat(h, 0),
+                    c: Tensor::cat(c, 0),
+                })
+                .collect(),
+            location,
+        }
+    }
+
     /// The state without autodiff history.
     pub fn detach(self) -> Self {
         Self {

@@ -34,7 +34,7 @@ mod rollout;
 mod trainer;
 mod update;
 
-pub use checkpoint::{Checkpoint, CheckpointMeta, RolloutState};
+pub use checkpoint::{Checkpoint, CheckpointMeta, RolloutState, load_model_bytes, model_bytes};
 pub use config::{Quirks, TrainConfig};
 pub use error::PpoError;
 pub use gae::gae;

@@ -57,6 +57,11 @@ pub struct RunDir {
 }
 
 impl RunDir {
+    /// The files of the run directory `root` (nothing is created).
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self { root: root.into() }
+    }
+
     /// The directory.
     pub fn root(&self) -> &Path {
         &self.root

@@ -133,6 +133,35 @@ impl ObservationNormalizer {
         &self.stats
     }
 
+    /// A normaliser continuing from saved statistics (a checkpoint's), epsilon `1e-8`,
+    /// clip 10.
+    ///
+    /// ```
+    /// use gbac_envs::wrappers::ObservationNormalizer;
+    ///
+    /// let mut a = ObservationNormalizer::new(2);
+    /// let (mut x, mut y) = ([0.0f32; 2], [0.0f32; 2]);
+    /// a.normalize(&[10, 20, 30, 40], 2, true, &mut [0.0; 4]);
+    /// let mut b = ObservationNormalizer::from_stats(a.stats().clone());
+    /// a.normalize(&[25, 35], 1, false, &mut x);
+    /// b.normalize(&[25, 35], 1, false, &mut y);
+    /// assert_eq!(x, y);
+    /// ```
+    pub fn from_stats(stats: RunningMeanStd) -> Self {
+        let epsilon = 1e-8;
+        let scale = stats
+            .var
+            .iter()
+            .map(|v| 1.0 / (v + epsilon).sqrt())
+            .collect();
+        Self {
+            stats,
+            epsilon,
+            clip: 10.0,
+            scale,
+        }
+    }
+
     /// Normalises `batch` frames into `out`, first merging them into the statistics if
     /// `update` (training) and not otherwise (evaluation).
     ///

@@ -1,0 +1,427 @@
+//! The command line the game examples share (`cargo run --release --example pong -- --help`).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+use gbac_gym::Backend;
+
+use super::report::write_report;
+use super::sweep::{experiment_args, grid, slurm_script};
+use super::{Algo, Experiment, Game, Result, default_run_dir};
+
+/// Train and test one run (the default), or evaluate, run seeds, sweep glimpses, report.
+#[derive(Debug, Parser)]
+#[command(args_conflicts_with_subcommands = true, disable_help_subcommand = true)]
+pub struct Cli {
+    /// What to do besides training one run.
+    #[command(subcommand)]
+    pub command: Option<Command>,
+    /// The run's settings.
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Test a trained run's best checkpoint and write results.json and its pictures.
+    Eval {
+        /// The run directory.
+        #[arg(long)]
+        run_dir: PathBuf,
+        /// Test episodes (default: the run's own setting, 100).
+        #[arg(long)]
+        eval_episodes: Option<usize>,
+    },
+    /// Train and test N seeds (seed, seed+1, ...) and report mean +- std over them.
+    Seeds {
+        /// How many seeds.
+        #[arg(long, default_value_t = 3)]
+        seeds: u64,
+        /// Run the seeds as parallel processes instead of one after another.
+        #[arg(long)]
+        parallel: bool,
+        /// The runs' settings (`--run-dir` is the parent of the seeds' directories).
+        #[command(flatten)]
+        run: RunArgs,
+    },
+    /// Train and test a grid of glimpses (patches x sizes), or write it as a Slurm job array.
+    Sweep {
+        /// Patch counts, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,3,4")]
+        patch_counts: Vec<usize>,
+        /// Glimpse sizes, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "20,40,60,80")]
+        sizes: Vec<usize>,
+        /// Seeds per glimpse.
+        #[arg(long, default_value_t = 3)]
+        seeds: u64,
+        /// Write a Slurm job-array script here instead of running locally.
+        #[arg(long)]
+        slurm: Option<PathBuf>,
+        /// The runs' settings (`--run-dir` is the parent of the runs' directories).
+        #[command(flatten)]
+        run: RunArgs,
+    },
+    /// Write a Markdown report with tables and pictures from run directories.
+    Report {
+        /// Run directories, or directories holding them.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Where report.md and its images go.
+        #[arg(long, default_value = "runs/report")]
+        out: PathBuf,
+    },
+}
+
+/// One run's settings; unset ones take the game's defaults (the paper's, spec §5).
+#[derive(Debug, Clone, Default, Args)]
+pub struct RunArgs {
+    /// The model.
+    #[arg(long, value_enum)]
+    pub algo: Option<Algo>,
+    /// Glimpse patches (default: the paper's best, 3 Atari, 2 CarRacing).
+    #[arg(long)]
+    pub patches: Option<usize>,
+    /// Glimpse size in pixels (default 40).
+    #[arg(long)]
+    pub glimpse: Option<usize>,
+    /// Atari: 84x84 frames instead of the full 210x160.
+    #[arg(long)]
+    pub resize: bool,
+    /// Environment steps to train (default: Pong 15M, SpaceInvaders 20M, CarRacing 5M).
+    #[arg(long)]
+    pub total_steps: Option<u64>,
+    /// Parallel environments (default: Atari 8, CarRacing 1).
+    #[arg(long)]
+    pub num_envs: Option<usize>,
+    /// Seed of weights, environments and sampling.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// The run directory (default: runs/<game>-<algo>-<glimpse>-s<seed>).
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// Continue the run in --run-dir.
+    #[arg(long)]
+    pub resume: bool,
+    /// Test episodes of the best checkpoint after training.
+    #[arg(long)]
+    pub eval_episodes: Option<usize>,
+    /// Where the Python games run.
+    #[arg(long, value_parser = parse_backend)]
+    pub env_backend: Option<Backend>,
+    /// Print the model's layer table and parameter total, then exit (no environment).
+    #[arg(long)]
+    pub summary: bool,
+    /// Steps per env per rollout.
+    #[arg(long)]
+    pub num_steps: Option<usize>,
+    /// Minibatches per epoch.
+    #[arg(long)]
+    pub num_minibatches: Option<usize>,
+    /// Epochs per update.
+    #[arg(long)]
+    pub update_epochs: Option<usize>,
+    /// Learning rate of the action, critic and glimpse parameters.
+    #[arg(long)]
+    pub learning_rate: Option<f64>,
+    /// Learning rate of the location network.
+    #[arg(long)]
+    pub loc_learning_rate: Option<f64>,
+    /// Clip range of the action policy's ratio.
+    #[arg(long)]
+    pub clip_coef: Option<f64>,
+    /// Clip range of the location policy's ratio.
+    #[arg(long)]
+    pub loc_clip_coef: Option<f64>,
+    /// Entropy bonus (action policy).
+    #[arg(long)]
+    pub ent_coef: Option<f64>,
+    /// Value loss weight.
+    #[arg(long)]
+    pub vf_coef: Option<f64>,
+    /// Global gradient-norm clip.
+    #[arg(long)]
+    pub max_grad_norm: Option<f64>,
+    /// Discount.
+    #[arg(long)]
+    pub gamma: Option<f64>,
+    /// GAE lambda.
+    #[arg(long)]
+    pub gae_lambda: Option<f64>,
+    /// Stop an update's epochs early above this approximate KL.
+    #[arg(long)]
+    pub target_kl: Option<f64>,
+    /// Sigma of GBAC's truncated-normal location policy.
+    #[arg(long)]
+    pub location_sigma: Option<f64>,
+}
+
+fn parse_backend(s: &str) -> std::result::Result<Backend, String> {
+    s.parse().map_err(|e: gbac_envs::EnvError| e.to_string())
+}
+
+impl RunArgs {
+    /// The experiment these flags describe for `game`.
+    pub fn experiment(&self, game: Game) -> Experiment {
+        let mut exp = Experiment::new(game, self.algo.unwrap_or(Algo::Gbac));
+        let t = &mut exp.train;
+        macro_rules! set {
+            ($($flag:ident => $field:expr),* $(,)?) => {
+                $(if let Some(v) = self.$flag { $field = v; })*
+            };
+        }
+        set!(
+            patches => exp.patches,
+            glimpse => exp.glimpse,
+            total_steps => t.total_timesteps,
+            num_envs => t.num_envs,
+            seed => t.seed,
+            num_steps => t.num_steps,
+            num_minibatches => t.num_minibatches,
+            update_epochs => t.update_epochs,
+            learning_rate => t.learning_rate,
+            loc_learning_rate => t.loc_learning_rate,
+            clip_coef => t.clip_coef,
+            loc_clip_coef => t.loc_clip_coef,
+            ent_coef => t.ent_coef,
+            vf_coef => t.vf_coef,
+            max_grad_norm => t.max_grad_norm,
+            gamma => t.gamma,
+            gae_lambda => t.gae_lambda,
+            eval_episodes => exp.eval_episodes,
+            env_backend => exp.backend,
+            location_sigma => exp.location_sigma,
+        );
+        if self.target_kl.is_some() {
+            t.target_kl = self.target_kl;
+        }
+        exp.resize = self.resize;
+        exp
+    }
+}
+
+/// Runs the command line for `game`: what the examples' `main` is.
+pub fn main(game: Game) -> ExitCode {
+    let cli = Cli::parse();
+    match run(game, cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Runs a parsed command line for `game`.
+///
+/// # Errors
+/// Whatever the command fails with, as a message.
+pub fn run(game: Game, cli: Cli) -> Result<()> {
+    match cli.command {
+        None => {
+            let exp = cli.run.experiment(game);
+            if cli.run.summary {
+                return summary(&exp);
+            }
+            let dir = cli
+                .run
+                .run_dir
+                .clone()
+                .unwrap_or_else(|| default_run_dir(&exp));
+            train_and_test(&exp, &dir, cli.run.resume)
+        }
+        Some(Command::Eval {
+            run_dir,
+            eval_episodes,
+        }) => {
+            let mut exp = Experiment::load(&run_dir)?;
+            if let Some(n) = eval_episodes {
+                exp.eval_episodes = n;
+            }
+            test(&exp, &run_dir)
+        }
+        Some(Command::Seeds {
+            seeds,
+            parallel,
+            run,
+        }) => {
+            let base = run.experiment(game);
+            let root = run.run_dir.clone().unwrap_or_else(|| {
+                PathBuf::from("runs").join(format!("{}-seeds", base.run_name()))
+            });
+            let runs: Vec<(Experiment, PathBuf)> = (0..seeds)
+                .map(|k| {
+                    let mut exp = base.clone();
+                    exp.train.seed = base.train.seed + k;
+                    let dir = root.join(exp.run_name());
+                    (exp, dir)
+                })
+                .collect();
+            run_all(&runs, parallel, run.resume)?;
+            report(
+                &runs.iter().map(|(_, d)| d.clone()).collect::<Vec<_>>(),
+                &root.join("report"),
+            )
+        }
+        Some(Command::Sweep {
+            patch_counts,
+            sizes,
+            seeds,
+            slurm,
+            run,
+        }) => {
+            let base = run.experiment(game);
+            let root = run
+                .run_dir
+                .clone()
+                .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}-sweep", game.name())));
+            let seed_list: Vec<u64> = (0..seeds).map(|k| base.train.seed + k).collect();
+            let (runs, notes) = grid(&base, &patch_counts, &sizes, &seed_list, &root);
+            for note in &notes {
+                println!("{note}");
+            }
+            if runs.is_empty() {
+                return Err("no glimpse of the grid fits the frame".into());
+            }
+            if let Some(path) = slurm {
+                let repo = std::env::current_dir()?;
+                let script = slurm_script(&runs, game.name(), &repo);
+                std::fs::write(&path, script)
+                    .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+                println!(
+                    "wrote {} ({} array tasks); build with `cargo build --release --example {}`, submit with `sbatch {}`, then report with `cargo run --release --example {} -- report {}`",
+                    path.display(),
+                    runs.len(),
+                    game.name(),
+                    path.display(),
+                    game.name(),
+                    root.display()
+                );
+                return Ok(());
+            }
+            let runs: Vec<(Experiment, PathBuf)> =
+                runs.into_iter().map(|r| (r.experiment, r.dir)).collect();
+            run_all(&runs, false, run.resume)?;
+            report(
+                &runs.iter().map(|(_, d)| d.clone()).collect::<Vec<_>>(),
+                &root.join("report"),
+            )
+        }
+        Some(Command::Report { dirs, out }) => report(&expand(&dirs), &out),
+    }
+}
+
+fn summary(exp: &Experiment) -> Result<()> {
+    exp.validate()?;
+    let summary = exp.summary()?;
+    println!("{}", exp.summary_line());
+    println!("{summary}");
+    println!("parameters: {}", summary.total());
+    Ok(())
+}
+
+fn train_and_test(exp: &Experiment, dir: &Path, resume: bool) -> Result<()> {
+    let summary = exp.train(dir, resume)?;
+    println!("\n{summary:?}");
+    if summary.interrupted {
+        println!(
+            "interrupted: the last checkpoint is in {}; continue with --run-dir {} --resume",
+            dir.display(),
+            dir.display()
+        );
+        return Ok(());
+    }
+    test(exp, dir)
+}
+
+fn test(exp: &Experiment, dir: &Path) -> Result<()> {
+    println!(
+        "testing the best checkpoint for {} episodes...",
+        exp.eval_episodes
+    );
+    let r = exp.evaluate(dir)?;
+    println!(
+        "test: {:.2} +- {:.2} over {} episodes (best training average {}); results in {}",
+        r.test_mean,
+        r.test_std,
+        r.test_episodes,
+        r.train_max_avg.map_or("-".into(), |v| format!("{v:.2}")),
+        dir.join("results.json").display()
+    );
+    Ok(())
+}
+
+/// Runs experiments one after another, or as child processes of this program at once.
+fn run_all(runs: &[(Experiment, PathBuf)], parallel: bool, resume: bool) -> Result<()> {
+    if !parallel {
+        for (exp, dir) in runs {
+            train_and_test(
+                exp,
+                dir,
+                resume && dir.join(super::EXPERIMENT_FILE).is_file(),
+            )?;
+        }
+        return Ok(());
+    }
+    let exe = std::env::current_exe()?;
+    let mut children = Vec::new();
+    for (exp, dir) in runs {
+        std::fs::create_dir_all(dir)?;
+        let log = std::fs::File::create(dir.join("stdout.log"))?;
+        let mut args = experiment_args(exp, dir);
+        if resume && dir.join(super::EXPERIMENT_FILE).is_file() {
+            args.push("--resume".into());
+        }
+        println!(
+            "started {} (log: {})",
+            exp.run_name(),
+            dir.join("stdout.log").display()
+        );
+        children.push((
+            exp.run_name(),
+            std::process::Command::new(&exe)
+                .args(&args)
+                .stdout(log.try_clone()?)
+                .stderr(log)
+                .spawn()?,
+        ));
+    }
+    let mut failed = Vec::new();
+    for (name, mut child) in children {
+        if !child.wait()?.success() {
+            failed.push(name);
+        }
+    }
+    if failed.is_empty() {
+        Ok(())
+    } else {
+        Err(format!("runs failed (see their stdout.log): {}", failed.join(", ")).into())
+    }
+}
+
+/// Run directories among `dirs`: each one with `experiment.json`, or its children that have one.
+fn expand(dirs: &[PathBuf]) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for dir in dirs {
+        if dir.join(super::EXPERIMENT_FILE).is_file() {
+            out.push(dir.clone());
+        } else if let Ok(entries) = std::fs::read_dir(dir) {
+            let mut children: Vec<PathBuf> = entries
+                .flatten()
+                .map(|e| e.path())
+                .filter(|p| p.join(super::EXPERIMENT_FILE).is_file())
+                .collect();
+            children.sort();
+            out.extend(children);
+        }
+    }
+    out
+}
+
+fn report(dirs: &[PathBuf], out: &Path) -> Result<()> {
+    let path = write_report(dirs, out)?;
+    println!("report: {}", path.display());
+    Ok(())
+}

@@ -1,0 +1,218 @@
+//! The paper's test protocol: the best checkpoint, 100 episodes, `results.json`.
+
+use std::path::Path;
+use std::time::Instant;
+
+use gbac_networks::{ActMode, Agent, Frames};
+use gbac_ppo::{Checkpoint, RunDir, load_model_bytes};
+use rand::SeedableRng;
+use rand::rngs::Xoshiro256PlusPlus;
+use serde::{Deserialize, Serialize};
+
+use super::report::{self, Recording};
+use super::{Experiment, ModelTask, Result};
+
+/// The numbers of one run, as `results.json` holds them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Results {
+    /// Game name (`pong`, ...).
+    pub game: String,
+    /// Environment id.
+    pub env_id: String,
+    /// Model name (`gbac`, ...).
+    pub algo: String,
+    /// Glimpse patches (models with glimpses).
+    pub patches: Option<usize>,
+    /// Glimpse size (models with glimpses).
+    pub glimpse: Option<usize>,
+    /// The run's seed.
+    pub seed: u64,
+    /// Best 100-episode training average (the checkpoint tested).
+    pub train_max_avg: Option<f64>,
+    /// Mean test return.
+    pub test_mean: f64,
+    /// Standard deviation of the test returns.
+    pub test_std: f64,
+    /// Test episodes.
+    pub test_episodes: usize,
+    /// Which checkpoint was tested (`best.ckpt`, or `latest.ckpt` before any best).
+    pub checkpoint: String,
+    /// Environment steps trained.
+    pub steps: u64,
+    /// Seconds of training.
+    pub wall_time_s: f64,
+    /// Training environment steps per second.
+    pub steps_per_s: f64,
+    /// Parameters of the model.
+    pub parameters: usize,
+    /// Pixels the model reads per step.
+    pub pixels_per_step: usize,
+}
+
+/// The file results are written to.
+pub const RESULTS_FILE: &str = "results.json";
+
+impl Results {
+    /// Reads a run directory's results.
+    ///
+    /// # Errors
+    /// When the file is missing or unreadable.
+    pub fn load(dir: &Path) -> Result<Self> {
+        let path = dir.join(RESULTS_FILE);
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| format!("{}: {e} (evaluate the run first)", path.display()))?;
+        Ok(serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?)
+    }
+}
+
+/// Mean and (population) standard deviation.
+pub(crate) fn mean_std(values: &[f64]) -> (f64, f64) {
+    if values.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+pub(super) fn evaluate(exp: &Experiment, dir: &Path) -> Result<Results> {
+    let run = RunDir::new(dir);
+    let (path, name) = if run.best().is_file() {
+        (run.best(), "best.ckpt")
+    } else if run.latest().is_file() {
+        (run.latest(), "latest.ckpt")
+    } else {
+        return Err(format!(
+            "{} has no checkpoint to test: train it first",
+            dir.display()
+        )
+        .into());
+    };
+    let checkpoint = Checkpoint::load(&path)?;
+    struct Eval<'a> {
+        checkpoint: &'a Checkpoint,
+        dir: &'a Path,
+    }
+    impl ModelTask for Eval<'_> {
+        type Output = (Vec<f64>, Recording, usize);
+        fn run<A: Agent + Clone + Send + 'static>(
+            self,
+            model: A,
+            exp: &Experiment,
+        ) -> Result<Self::Output> {
+            let parameters = model.summary().total();
+            let model = load_model_bytes(model, self.checkpoint.model.clone())
+                .map_err(|e| {
+                    format!(
+                        "{}: the checkpoint does not fit this model: {e}",
+                        self.dir.display()
+                    )
+                })?
+                .valid();
+            let (returns, recording) = play(&model, exp)?;
+            Ok((returns, recording, parameters))
+        }
+    }
+    let (returns, recording, parameters) = exp.with_model(Eval {
+        checkpoint: &checkpoint,
+        dir,
+    })?;
+    let (test_mean, test_std) = mean_std(&returns);
+    let meta = &checkpoint.meta;
+    let results = Results {
+        game: exp.game.name().into(),
+        env_id: exp.game.env_id().into(),
+        algo: exp.algo.name().into(),
+        patches: exp.algo.has_glimpse().then_some(exp.patches),
+        glimpse: exp.algo.has_glimpse().then_some(exp.glimpse),
+        seed: exp.train.seed,
+        train_max_avg: meta.best_avg_return,
+        test_mean,
+        test_std,
+        test_episodes: returns.len(),
+        checkpoint: name.into(),
+        steps: latest_steps(&run).unwrap_or(meta.global_step),
+        wall_time_s: latest_elapsed(&run).unwrap_or(meta.elapsed_s),
+        steps_per_s: latest_steps(&run).unwrap_or(meta.global_step) as f64
+            / latest_elapsed(&run).unwrap_or(meta.elapsed_s).max(1e-9),
+        parameters,
+        pixels_per_step: exp.pixels_per_step(),
+    };
+    std::fs::write(dir.join(RESULTS_FILE), serde_json::to_vec_pretty(&results)?)?;
+    report::run_images(exp, dir, &recording)?;
+    Ok(results)
+}
+
+fn latest_meta(run: &RunDir) -> Option<gbac_ppo::CheckpointMeta> {
+    Checkpoint::load(&run.latest()).ok().map(|c| c.meta)
+}
+
+fn latest_steps(run: &RunDir) -> Option<u64> {
+    latest_meta(run).map(|m| m.global_step)
+}
+
+fn latest_elapsed(run: &RunDir) -> Option<f64> {
+    latest_meta(run).map(|m| m.elapsed_s)
+}
+
+/// Longest test episode recorded for the heatmap and the GIF.
+const RECORD_STEPS: usize = 4000;
+
+/// Plays test episodes until `exp.eval_episodes` are done; records env 0's first one.
+fn play<A: Agent>(model: &A, exp: &Experiment) -> Result<(Vec<f64>, Recording)> {
+    let n = exp.train.num_envs.min(exp.eval_episodes).max(1);
+    let mut envs = exp.make_envs(n)?;
+    let seed = exp.train.seed.wrapping_add(1_000_003);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    envs.reset(seed)?;
+    let frame = envs.observation_spec();
+    let mut starts = vec![true; n];
+    let mut state = model.initial_state(n);
+    let mut returns = Vec::with_capacity(exp.eval_episodes);
+    let mut recording = Recording::new(exp.game.frame(exp.resize), frame.channels);
+    let mut recording_done = false;
+    let started = Instant::now();
+    let mut last_print = Instant::now();
+    while returns.len() < exp.eval_episodes {
+        let act = model.act(
+            Frames::U8(envs.observations()),
+            &starts,
+            &state,
+            ActMode::Sample,
+            &mut rng,
+        )?;
+        if !recording_done {
+            let location = act.glimpse_locations.as_ref().map(|l| l[0]);
+            recording.push(&envs.observations()[..frame.len()], location);
+        }
+        let step = envs.step(&act.actions)?;
+        for (i, info) in step.infos.iter().enumerate() {
+            if let Some(e) = info.episode {
+                if returns.len() < exp.eval_episodes {
+                    returns.push(e.episode_return);
+                }
+                if i == 0 {
+                    recording_done = true;
+                }
+            }
+        }
+        if recording.len() >= RECORD_STEPS {
+            recording_done = true;
+        }
+        for (i, s) in starts.iter_mut().enumerate() {
+            *s = step.done(i);
+        }
+        state = act.state;
+        if last_print.elapsed().as_secs() >= 10 {
+            last_print = Instant::now();
+            println!(
+                "test: {}/{} episodes, {:.0} s",
+                returns.len(),
+                exp.eval_episodes,
+                started.elapsed().as_secs_f64()
+            );
+        }
+    }
+    Ok((returns, recording))
+}

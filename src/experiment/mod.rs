@@ -1,0 +1,579 @@
+//! The paper's experiments as commands: train, evaluate with the paper's protocol, run
+//! seeds and glimpse sweeps, and report (spec §5-§7).
+//!
+//! An [`Experiment`] is everything a run needs: the game, the model, its glimpse, the PPO
+//! settings. [`Experiment::train`] trains it into a run directory, keeping the best
+//! 100-episode-average checkpoint; [`Experiment::evaluate`] tests that checkpoint for
+//! `eval_episodes` episodes and writes `results.json` with a learning curve, a heatmap of
+//! glimpse centres and a GIF of a test episode. The `pong`, `space_invaders`, `car_racing`
+//! and `catch` examples are [`cli::main`] with their game.
+//!
+//! ```no_run
+//! use gbac::experiment::{Algo, Experiment, Game};
+//!
+//! # fn main() -> gbac::experiment::Result<()> {
+//! let mut exp = Experiment::new(Game::Catch, Algo::Gbac);
+//! exp.train.total_timesteps = 20_000;
+//! exp.train(std::path::Path::new("runs/catch-gbac"), false)?;
+//! let results = exp.evaluate(std::path::Path::new("runs/catch-gbac"))?;
+//! println!("test {:.2} +- {:.2}", results.test_mean, results.test_std);
+//! # Ok(())
+//! # }
+//! ```
+
+pub mod cli;
+mod eval;
+pub mod report;
+pub mod sweep;
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+
+use clap::ValueEnum;
+use gbac_envs::native::{Catch, CatchConfig};
+use gbac_envs::wrappers::{EpisodeStatistics, FrameStack};
+use gbac_envs::{Env, ThreadedVecEnv, VecEnv};
+use gbac_glimpse::{FrameShape, Retina, RetinaConfig};
+use gbac_gym::{Backend, GymConfig};
+use gbac_networks::cnn::ConvLayer;
+use gbac_networks::{ActionSpec, Agent, GbacConfig, PpoConfig, PpoLstmConfig, PpoRandomConfig};
+use gbac_ppo::{ProgressMode, TrainConfig, TrainSummary, Trainer};
+use rand::SeedableRng;
+use rand::rngs::Xoshiro256PlusPlus;
+use serde::{Deserialize, Serialize};
+
+pub use eval::Results;
+
+/// Errors of the experiment commands: each says what failed and what to do.
+pub type Error = Box<dyn std::error::Error + Send + Sync>;
+
+/// The commands' result.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// The game of an experiment, with the paper's settings for it (spec §5 table).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Game {
+    /// Atari Pong (`PongNoFrameskip-v4`), 15M steps.
+    Pong,
+    /// Atari SpaceInvaders (`SpaceInvadersNoFrameskip-v4`), 20M steps.
+    SpaceInvaders,
+    /// Box2D `CarRacing-v3`, continuous actions, 5M steps.
+    CarRacing,
+    /// gbac's native Catch on a 48x32 frame (no Python), 250k steps.
+    Catch,
+}
+
+impl Game {
+    /// Its name in file and directory names.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Pong => "pong",
+            Self::SpaceInvaders => "space_invaders",
+            Self::CarRacing => "car_racing",
+            Self::Catch => "catch",
+        }
+    }
+
+    /// The environment id.
+    pub fn env_id(self) -> &'static str {
+        match self {
+            Self::Pong => "PongNoFrameskip-v4",
+            Self::SpaceInvaders => "SpaceInvadersNoFrameskip-v4",
+            Self::CarRacing => "CarRacing-v3",
+            Self::Catch => "gbac native Catch 48x32",
+        }
+    }
+
+    /// The paper's PPO settings for the game (Catch: the test suite's).
+    pub fn train_config(self) -> TrainConfig {
+        match self {
+            Self::Pong => TrainConfig {
+                total_timesteps: 15_000_000,
+                ..TrainConfig::atari()
+            },
+            Self::SpaceInvaders => TrainConfig {
+                total_timesteps: 20_000_000,
+                ..TrainConfig::atari()
+            },
+            Self::CarRacing => TrainConfig::car_racing(),
+            Self::Catch => TrainConfig {
+                num_envs: 8,
+                num_steps: 32,
+                num_minibatches: 2,
+                update_epochs: 4,
+                total_timesteps: 250_000,
+                learning_rate: 1e-3,
+                loc_learning_rate: 1e-3,
+                clip_coef: 0.2,
+                seed: 3,
+                ..TrainConfig::atari()
+            },
+        }
+    }
+
+    /// The paper's best glimpse for the game: `(patches, size)`.
+    pub fn default_glimpse(self) -> (usize, usize) {
+        match self {
+            Self::Pong | Self::SpaceInvaders => (3, 40),
+            Self::CarRacing => (2, 40),
+            Self::Catch => (2, 12),
+        }
+    }
+
+    /// The location policy's sigma (paper 0.1; Catch 0.3, see docs/ppo.md).
+    pub fn default_location_sigma(self) -> f64 {
+        if self == Self::Catch { 0.3 } else { 0.1 }
+    }
+
+    /// The model's frame `[C, H, W]` (before frame stacking).
+    pub fn frame(self, resize: bool) -> FrameShape {
+        match self {
+            Self::Pong | Self::SpaceInvaders if resize => FrameShape::new(1, 84, 84),
+            Self::Pong | Self::SpaceInvaders => FrameShape::new(1, 210, 160),
+            Self::CarRacing => FrameShape::new(1, 96, 96),
+            Self::Catch => FrameShape::new(1, 48, 32),
+        }
+    }
+
+    /// The action space.
+    pub fn actions(self) -> ActionSpec {
+        match self {
+            Self::Pong | Self::SpaceInvaders => ActionSpec::Discrete(6),
+            Self::CarRacing => ActionSpec::Continuous(3),
+            Self::Catch => ActionSpec::Discrete(3),
+        }
+    }
+
+    fn catch() -> CatchConfig {
+        CatchConfig {
+            height: 48,
+            width: 32,
+            ball_size: 2,
+            ball_speed: 2,
+            paddle_width: 6,
+            paddle_height: 2,
+            paddle_speed: 2,
+            num_balls: 5,
+            distractors: 0,
+        }
+    }
+}
+
+/// The model of an experiment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algo {
+    /// GBAC: learns where to look and what to do.
+    Gbac,
+    /// PPO on 4 stacked full frames.
+    Ppo,
+    /// PPO+LSTM on one full frame.
+    PpoLstm,
+    /// PPO with GBAC's glimpse network at uniformly random locations.
+    PpoRandom,
+}
+
+impl Algo {
+    /// Its name in files and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Gbac => "gbac",
+            Self::Ppo => "ppo",
+            Self::PpoLstm => "ppo-lstm",
+            Self::PpoRandom => "ppo-random",
+        }
+    }
+
+    /// Whether it reads glimpses.
+    pub fn has_glimpse(self) -> bool {
+        matches!(self, Self::Gbac | Self::PpoRandom)
+    }
+}
+
+/// Everything one run needs; saved as `experiment.json` in its run directory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Experiment {
+    /// The game.
+    pub game: Game,
+    /// The model.
+    pub algo: Algo,
+    /// Glimpse patches (GBAC, PPO Random).
+    pub patches: usize,
+    /// Glimpse size (GBAC, PPO Random).
+    pub glimpse: usize,
+    /// Atari: resize frames to 84x84 instead of the full 210x160.
+    pub resize: bool,
+    /// GBAC's location sigma.
+    pub location_sigma: f64,
+    /// Where the Python games run.
+    pub backend: Backend,
+    /// Test episodes of the best checkpoint.
+    pub eval_episodes: usize,
+    /// The PPO settings (seed included).
+    pub train: TrainConfig,
+}
+
+/// The file an experiment is saved in, inside its run directory.
+pub const EXPERIMENT_FILE: &str = "experiment.json";
+
+impl Experiment {
+    /// The paper's setting of `algo` on `game`.
+    pub fn new(game: Game, algo: Algo) -> Self {
+        let (patches, glimpse) = game.default_glimpse();
+        Self {
+            game,
+            algo,
+            patches,
+            glimpse,
+            resize: false,
+            location_sigma: game.default_location_sigma(),
+            backend: Backend::Gymnasium,
+            eval_episodes: 100,
+            train: game.train_config(),
+        }
+    }
+
+    /// A directory name that tells the run apart: `pong-gbac-3p40-s1`.
+    pub fn run_name(&self) -> String {
+        let glimpse = if self.algo.has_glimpse() {
+            format!("-{}p{}", self.patches, self.glimpse)
+        } else {
+            String::new()
+        };
+        let size = if self.resize { "-84" } else { "" };
+        format!(
+            "{}-{}{glimpse}{size}-s{}",
+            self.game.name(),
+            self.algo.name(),
+            self.train.seed
+        )
+    }
+
+    /// The frame the model reads, frame stacking included.
+    pub fn model_frame(&self) -> FrameShape {
+        let f = self.game.frame(self.resize);
+        if self.algo == Algo::Ppo {
+            FrameShape::new(4 * f.channels, f.height, f.width)
+        } else {
+            f
+        }
+    }
+
+    /// Pixels the model reads per step (the paper's measure of perception cost).
+    pub fn pixels_per_step(&self) -> usize {
+        let f = self.game.frame(self.resize);
+        if self.algo.has_glimpse() {
+            RetinaConfig::new(self.glimpse, self.patches).pixels_per_glimpse(f.channels)
+        } else {
+            f.len()
+        }
+    }
+
+    /// Checks the settings, the glimpse against the frame included.
+    ///
+    /// # Errors
+    /// A message naming the bad setting.
+    pub fn validate(&self) -> Result<()> {
+        self.train.validate()?;
+        if self.resize && !matches!(self.game, Game::Pong | Game::SpaceInvaders) {
+            return Err(format!("--resize is for Atari games, not {}", self.game.name()).into());
+        }
+        if self.eval_episodes == 0 {
+            return Err("--eval-episodes is 0: test at least one episode".into());
+        }
+        if self.algo.has_glimpse() {
+            Retina::new(
+                &RetinaConfig::new(self.glimpse, self.patches),
+                self.game.frame(self.resize),
+            )
+            .map_err(|e| format!("glimpse {}p x {}: {e}", self.patches, self.glimpse))?;
+        }
+        Ok(())
+    }
+
+    /// Builds the model (weights from the seed) and hands it to `task`.
+    ///
+    /// # Errors
+    /// Invalid model settings, and whatever `task` returns.
+    pub fn with_model<T: ModelTask>(&self, task: T) -> Result<T::Output> {
+        let device = crate::device::default_device().autodiff();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(self.train.seed ^ 0x6762_6163_696e_6974);
+        let f = self.game.frame(self.resize);
+        let actions = self.game.actions();
+        let catch = self.game == Game::Catch;
+        let small_layers = || vec![ConvLayer::square(16, 4, 2), ConvLayer::square(32, 3, 2)];
+        match self.algo {
+            Algo::Gbac => {
+                let mut config = GbacConfig::new(
+                    f.channels,
+                    f.height,
+                    f.width,
+                    self.glimpse,
+                    self.patches,
+                    actions,
+                )
+                .with_location_sigma(self.location_sigma);
+                if catch {
+                    config = config
+                        .with_h_g(64)
+                        .with_h_l(32)
+                        .with_lstm_hidden(32)
+                        .with_locator_hidden(16);
+                } else if self.game == Game::CarRacing {
+                    config = config.with_h_g(512);
+                }
+                task.run(config.init_with_rng(&mut rng, &device)?, self)
+            }
+            Algo::PpoRandom => {
+                let mut config = PpoRandomConfig::new(
+                    f.channels,
+                    f.height,
+                    f.width,
+                    self.glimpse,
+                    self.patches,
+                    actions,
+                );
+                if catch {
+                    config = config.with_h_g(64).with_lstm_hidden(32);
+                } else if self.game == Game::CarRacing {
+                    config = config.with_h_g(512);
+                }
+                task.run(config.init_with_rng(&mut rng, &device)?, self)
+            }
+            Algo::PpoLstm => {
+                let mut config = PpoLstmConfig::new(f.channels, f.height, f.width, actions);
+                if catch {
+                    config = config
+                        .with_layers(Some(small_layers()))
+                        .with_hidden(64)
+                        .with_lstm_hidden(32);
+                }
+                task.run(config.init_with_rng(&mut rng, &device)?, self)
+            }
+            Algo::Ppo => {
+                let mut config = PpoConfig::new(4 * f.channels, f.height, f.width, actions);
+                if catch {
+                    config = config.with_layers(Some(small_layers())).with_hidden(64);
+                }
+                task.run(config.init_with_rng(&mut rng, &device)?, self)
+            }
+        }
+    }
+
+    /// `num_envs` environments of the game, with the model's frame stacking.
+    ///
+    /// # Errors
+    /// Environment errors (for the Python games: provisioning, worker start-up).
+    pub fn make_envs(&self, num_envs: usize) -> Result<Box<dyn VecEnv>> {
+        let stack = (self.algo == Algo::Ppo).then_some(4);
+        match self.game {
+            Game::Catch => {
+                let envs = (0..num_envs)
+                    .map(|_| -> Result<Box<dyn Env>> {
+                        let env = EpisodeStatistics::new(Catch::new(Game::catch())?);
+                        Ok(match stack {
+                            Some(k) => Box::new(FrameStack::new(env, k)?),
+                            None => Box::new(env),
+                        })
+                    })
+                    .collect::<Result<Vec<_>>>()?;
+                Ok(Box::new(ThreadedVecEnv::new(envs)?))
+            }
+            _ => {
+                let mut config = GymConfig::for_id(self.game.env_id())
+                    .with_backend(self.backend)
+                    .with_num_envs(num_envs);
+                if self.resize {
+                    config = config.with_resize([84, 84]);
+                }
+                if let Some(k) = stack {
+                    config = config.with_frame_stack(k);
+                }
+                Ok(Box::new(config.build()?))
+            }
+        }
+    }
+
+    /// Writes `experiment.json` into `dir` (atomically).
+    ///
+    /// # Errors
+    /// I/O errors, with the path.
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        let path = dir.join(EXPERIMENT_FILE);
+        let tmp = dir.join(format!(".{EXPERIMENT_FILE}.tmp"));
+        std::fs::write(&tmp, serde_json::to_vec_pretty(self)?)
+            .and_then(|()| std::fs::rename(&tmp, &path))
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        Ok(())
+    }
+
+    /// Reads the experiment of a run directory.
+    ///
+    /// # Errors
+    /// When `dir` has no readable `experiment.json`.
+    pub fn load(dir: &Path) -> Result<Self> {
+        let path = dir.join(EXPERIMENT_FILE);
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            format!(
+                "{} is not a gbac run directory ({}: {e})",
+                dir.display(),
+                path.display()
+            )
+        })?;
+        Ok(serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?)
+    }
+
+    /// The model's layer table and parameter total.
+    ///
+    /// # Errors
+    /// Invalid model settings.
+    pub fn summary(&self) -> Result<gbac_networks::ModelSummary> {
+        struct Summary;
+        impl ModelTask for Summary {
+            type Output = gbac_networks::ModelSummary;
+            fn run<A: Agent + Clone + Send + 'static>(
+                self,
+                model: A,
+                _: &Experiment,
+            ) -> Result<Self::Output> {
+                Ok(model.summary())
+            }
+        }
+        self.with_model(Summary)
+    }
+
+    /// Trains into `dir` (resuming the run there if `resume`), with progress on stdout and
+    /// Ctrl-C stopping at the next update with a checkpoint.
+    ///
+    /// # Errors
+    /// Bad settings, environment failures, a diverging loss (the run stops with its last
+    /// good checkpoint kept).
+    pub fn train(&self, dir: &Path, resume: bool) -> Result<TrainSummary> {
+        self.validate()?;
+        if resume {
+            let saved = Experiment::load(dir)?;
+            if saved.game != self.game || saved.algo != self.algo {
+                return Err(format!(
+                    "{} holds a {} {} run, not {} {}: resume it with its own example and algo",
+                    dir.display(),
+                    saved.game.name(),
+                    saved.algo.name(),
+                    self.game.name(),
+                    self.algo.name()
+                )
+                .into());
+            }
+        } else {
+            self.save(dir)?;
+        }
+        struct Train<'a> {
+            dir: &'a Path,
+            resume: bool,
+        }
+        impl ModelTask for Train<'_> {
+            type Output = TrainSummary;
+            fn run<A: Agent + Clone + Send + 'static>(
+                self,
+                model: A,
+                exp: &Experiment,
+            ) -> Result<TrainSummary> {
+                let envs = exp.make_envs(exp.train.num_envs)?;
+                let mut trainer = if self.resume {
+                    Trainer::resume(self.dir, model, envs)?
+                } else {
+                    Trainer::new(model, envs, exp.train.clone())?.with_run_dir(self.dir)?
+                }
+                .with_progress(ProgressMode::Auto);
+                let _stop = StopGuard::install(trainer.stop_handle())?;
+                println!("{}: {}", exp.run_name(), exp.summary_line());
+                Ok(trainer.train()?)
+            }
+        }
+        self.with_model(Train { dir, resume })
+    }
+
+    /// One line describing the run, for logs.
+    pub fn summary_line(&self) -> String {
+        let glimpse = if self.algo.has_glimpse() {
+            format!(", glimpse {}p x {}", self.patches, self.glimpse)
+        } else {
+            String::new()
+        };
+        format!(
+            "{} on {}{glimpse}, {} steps, {} envs, seed {}",
+            self.algo.name(),
+            self.game.env_id(),
+            self.train.total_timesteps,
+            self.train.num_envs,
+            self.train.seed
+        )
+    }
+
+    /// Tests the run's best checkpoint for `eval_episodes` episodes and writes
+    /// `results.json`, `learning_curve.png`, `heatmap.png` and `episode.gif` into `dir`.
+    ///
+    /// # Errors
+    /// A run directory without a checkpoint, environment failures.
+    pub fn evaluate(&self, dir: &Path) -> Result<Results> {
+        eval::evaluate(self, dir)
+    }
+}
+
+/// Something to do with a freshly built model of whichever type the experiment names.
+pub trait ModelTask {
+    /// What it gives back.
+    type Output;
+    /// Runs with the model.
+    ///
+    /// # Errors
+    /// Whatever the task can fail with.
+    fn run<A: Agent + Clone + Send + 'static>(
+        self,
+        model: A,
+        exp: &Experiment,
+    ) -> Result<Self::Output>;
+}
+
+/// The trainer Ctrl-C stops: set once per process, pointed at each run in turn.
+static CURRENT_STOP: Mutex<Option<Arc<AtomicBool>>> = Mutex::new(None);
+static HANDLER: std::sync::OnceLock<std::result::Result<(), String>> = std::sync::OnceLock::new();
+
+/// While alive, Ctrl-C asks this trainer to stop.
+struct StopGuard;
+
+impl StopGuard {
+    fn install(stop: Arc<AtomicBool>) -> Result<Self> {
+        HANDLER
+            .get_or_init(|| {
+                ctrlc::set_handler(|| {
+                    if let Some(stop) = CURRENT_STOP
+                        .lock()
+                        .unwrap_or_else(|p| p.into_inner())
+                        .as_ref()
+                    {
+                        eprintln!("\nstopping after this update (Ctrl-C again to wait)...");
+                        stop.store(true, Ordering::SeqCst);
+                    }
+                })
+                .map_err(|e| e.to_string())
+            })
+            .clone()?;
+        *CURRENT_STOP.lock().unwrap_or_else(|p| p.into_inner()) = Some(stop);
+        Ok(Self)
+    }
+}
+
+impl Drop for StopGuard {
+    fn drop(&mut self) {
+        *CURRENT_STOP.lock().unwrap_or_else(|p| p.into_inner()) = None;
+    }
+}
+
+/// The default run directory of an experiment: `runs/<run name>`.
+pub fn default_run_dir(exp: &Experiment) -> PathBuf {
+    PathBuf::from("runs").join(exp.run_name())
+}

@@ -1,0 +1,502 @@
+//! Pictures and tables of runs: learning curves, glimpse heatmaps, test-episode GIFs with
+//! the patch boxes, and a Markdown report over many run directories.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use gbac_glimpse::{FrameShape, Retina, RetinaConfig};
+use gbac_ppo::{EpisodeRecord, RunDir};
+use plotters::prelude::*;
+use plotters::style::colors::colormaps::ViridisRGB;
+
+use super::eval::{Results, mean_std};
+use super::{Experiment, Result};
+
+/// What a test episode showed: env 0's frames (its newest gray plane) and where it looked.
+#[derive(Debug, Clone)]
+pub struct Recording {
+    frame: FrameShape,
+    channels: usize,
+    frames: Vec<u8>,
+    locations: Vec<Option<[f32; 2]>>,
+}
+
+impl Recording {
+    /// An empty recording of `frame`-shaped frames taken from observations of `channels`
+    /// channels (stacked frames keep their newest).
+    pub fn new(frame: FrameShape, channels: usize) -> Self {
+        Self {
+            frame,
+            channels,
+            frames: Vec::new(),
+            locations: Vec::new(),
+        }
+    }
+
+    /// Adds one step: the observation and where it was glimpsed.
+    pub fn push(&mut self, observation: &[u8], location: Option<[f32; 2]>) {
+        let keep = self.frame.len();
+        let start = observation.len() - keep.min(observation.len());
+        debug_assert_eq!(
+            observation.len(),
+            self.channels * self.frame.height * self.frame.width
+        );
+        self.frames.extend_from_slice(&observation[start..]);
+        self.locations.push(location);
+    }
+
+    /// Steps recorded.
+    pub fn len(&self) -> usize {
+        self.locations.len()
+    }
+
+    /// Whether nothing was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.locations.is_empty()
+    }
+
+    fn frame_at(&self, t: usize) -> &[u8] {
+        let len = self.frame.len();
+        &self.frames[t * len..(t + 1) * len]
+    }
+}
+
+fn font() -> Result<()> {
+    static FONT: OnceLock<std::result::Result<(), String>> = OnceLock::new();
+    FONT.get_or_init(|| {
+        plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            include_bytes!("../../assets/fonts/DejaVuSans.ttf"),
+        )
+        .map_err(|_| "the embedded font does not load".to_owned())
+    })
+    .clone()?;
+    Ok(())
+}
+
+fn pe(path: &Path, e: impl std::fmt::Debug) -> super::Error {
+    format!("cannot draw {}: {e:?}", path.display()).into()
+}
+
+/// Reads a run's `episodes.jsonl`.
+pub fn read_episodes(dir: &Path) -> Result<Vec<EpisodeRecord>> {
+    let path = RunDir::new(dir).episodes();
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(text
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect())
+}
+
+/// `(step, mean of the last 100 returns)` after each episode.
+pub fn moving_average(episodes: &[EpisodeRecord]) -> Vec<(f64, f64)> {
+    let mut out = Vec::with_capacity(episodes.len());
+    let mut sum = 0.0;
+    for (i, e) in episodes.iter().enumerate() {
+        sum += e.episodic_return;
+        if i >= 100 {
+            sum -= episodes[i - 100].episodic_return;
+        }
+        out.push((e.global_step as f64, sum / (i + 1).min(100) as f64));
+    }
+    out
+}
+
+/// A learning-curve PNG: each run's episode returns (faint) and 100-episode average.
+///
+/// # Errors
+/// Drawing or file errors.
+pub fn learning_curves(
+    runs: &[(String, Vec<EpisodeRecord>)],
+    title: &str,
+    out: &Path,
+) -> Result<()> {
+    font()?;
+    let root = BitMapBackend::new(out, (900, 540)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| pe(out, e))?;
+    let all = runs.iter().flat_map(|(_, e)| e);
+    let (mut x_max, mut y_min, mut y_max) = (1.0f64, f64::INFINITY, f64::NEG_INFINITY);
+    for e in all {
+        x_max = x_max.max(e.global_step as f64);
+        y_min = y_min.min(e.episodic_return);
+        y_max = y_max.max(e.episodic_return);
+    }
+    if !y_min.is_finite() {
+        (y_min, y_max) = (-1.0, 1.0);
+    }
+    let pad = ((y_max - y_min) * 0.05).max(0.5);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..x_max, (y_min - pad)..(y_max + pad))
+        .map_err(|e| pe(out, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("environment steps")
+        .y_desc("episode return")
+        .x_label_formatter(&|x| format_steps(*x))
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| pe(out, e))?;
+    for (k, (name, episodes)) in runs.iter().enumerate() {
+        let color = Palette99::pick(k).to_rgba();
+        chart
+            .draw_series(episodes.iter().map(|e| {
+                Circle::new(
+                    (e.global_step as f64, e.episodic_return),
+                    2,
+                    color.mix(0.25).filled(),
+                )
+            }))
+            .map_err(|e| pe(out, e))?;
+        chart
+            .draw_series(LineSeries::new(
+                moving_average(episodes),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| pe(out, e))?
+            .label(format!("{name} (100-episode average)"))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(|e| pe(out, e))?;
+    root.present().map_err(|e| pe(out, e))?;
+    Ok(())
+}
+
+fn format_steps(x: f64) -> String {
+    if x >= 1e6 {
+        format!("{:.1}M", x / 1e6)
+    } else if x >= 1e3 {
+        format!("{:.0}k", x / 1e3)
+    } else {
+        format!("{x:.0}")
+    }
+}
+
+/// Side of a heatmap cell, in frame pixels.
+const CELL: usize = 6;
+
+/// A heatmap PNG of where the glimpses were centred over a test episode, over the
+/// episode's mean frame, with a colour scale of the glimpse counts.
+///
+/// # Errors
+/// Drawing or file errors; a recording without glimpses.
+pub fn heatmap(recording: &Recording, retina: &Retina, title: &str, out: &Path) -> Result<()> {
+    font()?;
+    let FrameShape {
+        height: h,
+        width: w,
+        ..
+    } = recording.frame;
+    let (rows, cols) = (h.div_ceil(CELL), w.div_ceil(CELL));
+    let mut counts = vec![0u32; rows * cols];
+    for location in recording.locations.iter().flatten() {
+        let [r0, c0, r1, c1] = retina.boxes(*location)[0];
+        let (r, c) = ((r0 + r1) / 2, (c0 + c1) / 2);
+        counts[(r / CELL).min(rows - 1) * cols + (c / CELL).min(cols - 1)] += 1;
+    }
+    let max = counts.iter().copied().max().unwrap_or(0).max(1);
+    let mut mean = vec![0f64; h * w];
+    for t in 0..recording.len() {
+        for (m, &v) in mean.iter_mut().zip(&recording.frame_at(t)[..h * w]) {
+            *m += f64::from(v);
+        }
+    }
+    let n = recording.len().max(1) as f64;
+    let scale = (480.0 / h as f64).max(1.0);
+    let (pw, ph) = ((w as f64 * scale) as u32, (h as f64 * scale) as u32);
+    let left_w = (pw + 90).max(560);
+    let root = BitMapBackend::new(out, (left_w + 100, ph + 110)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| pe(out, e))?;
+    let (left, right) = root.split_horizontally(left_w);
+    let mut chart = ChartBuilder::on(&left)
+        .caption(title, ("sans-serif", 16))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(45)
+        .build_cartesian_2d(0.0..w as f64, h as f64..0.0)
+        .map_err(|e| pe(out, e))?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("column (pixels)")
+        .y_desc("row (pixels)")
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| pe(out, e))?;
+    chart
+        .draw_series((0..h).flat_map(|r| {
+            let mean = &mean;
+            (0..w).map(move |c| {
+                let v = (mean[r * w + c] / n) as u8;
+                Rectangle::new(
+                    [(c as f64, r as f64), (c as f64 + 1.0, r as f64 + 1.0)],
+                    RGBColor(v, v, v).filled(),
+                )
+            })
+        }))
+        .map_err(|e| pe(out, e))?;
+    chart
+        .draw_series(
+            counts
+                .iter()
+                .enumerate()
+                .filter(|(_, k)| **k > 0)
+                .map(|(i, &k)| {
+                    let (r, c) = ((i / cols * CELL) as f64, (i % cols * CELL) as f64);
+                    let color = ViridisRGB.get_color(f64::from(k) / f64::from(max));
+                    Rectangle::new(
+                        [(c, r), (c + CELL as f64, r + CELL as f64)],
+                        color.mix(0.8).filled(),
+                    )
+                }),
+        )
+        .map_err(|e| pe(out, e))?;
+    // The colour scale.
+    let mut bar = ChartBuilder::on(&right)
+        .margin_top(40)
+        .margin_bottom(45)
+        .margin_right(50)
+        .y_label_area_size(45)
+        .caption("glimpses", ("sans-serif", 14))
+        .build_cartesian_2d(0.0..1.0, 0.0..f64::from(max))
+        .map_err(|e| pe(out, e))?;
+    bar.configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| pe(out, e))?;
+    let steps = 100;
+    bar.draw_series((0..steps).map(|i| {
+        let (a, b) = (
+            f64::from(i) / f64::from(steps),
+            f64::from(i + 1) / f64::from(steps),
+        );
+        Rectangle::new(
+            [(0.0, a * f64::from(max)), (1.0, b * f64::from(max))],
+            ViridisRGB.get_color(a).filled(),
+        )
+    }))
+    .map_err(|e| pe(out, e))?;
+    root.present().map_err(|e| pe(out, e))?;
+    Ok(())
+}
+
+/// Colours of the patch boxes, smallest patch first.
+const BOX_COLORS: [RGBColor; 4] = [
+    RGBColor(255, 60, 60),
+    RGBColor(255, 200, 0),
+    RGBColor(60, 200, 255),
+    RGBColor(200, 90, 255),
+];
+
+/// An animated GIF of the recorded test episode with each step's patch boxes drawn on the
+/// frame (every `stride`-th step, at most `max_frames`).
+///
+/// # Errors
+/// Drawing or file errors.
+pub fn episode_gif(
+    recording: &Recording,
+    retina: Option<&Retina>,
+    out: &Path,
+    max_frames: usize,
+) -> Result<()> {
+    let FrameShape {
+        height: h,
+        width: w,
+        ..
+    } = recording.frame;
+    let scale = (420 / h).max(1) as i32;
+    let stride = recording.len().div_ceil(max_frames.max(1)).max(1);
+    let root = BitMapBackend::gif(out, (w as u32 * scale as u32, h as u32 * scale as u32), 60)
+        .map_err(|e| pe(out, e))?
+        .into_drawing_area();
+    for t in (0..recording.len()).step_by(stride) {
+        let frame = recording.frame_at(t);
+        for r in 0..h {
+            for c in 0..w {
+                let v = frame[r * w + c];
+                let (x, y) = (c as i32 * scale, r as i32 * scale);
+                root.draw(&Rectangle::new(
+                    [(x, y), (x + scale, y + scale)],
+                    RGBColor(v, v, v).filled(),
+                ))
+                .map_err(|e| pe(out, e))?;
+            }
+        }
+        if let (Some(retina), Some(location)) = (retina, recording.locations[t]) {
+            for (k, [r0, c0, r1, c1]) in retina.boxes(location).into_iter().enumerate() {
+                let color = BOX_COLORS[k % BOX_COLORS.len()];
+                let (x0, y0) = (c0 as i32 * scale, r0 as i32 * scale);
+                let (x1, y1) = (c1 as i32 * scale - 1, r1 as i32 * scale - 1);
+                root.draw(&Rectangle::new([(x0, y0), (x1, y1)], color.stroke_width(2)))
+                    .map_err(|e| pe(out, e))?;
+            }
+        }
+        root.present().map_err(|e| pe(out, e))?;
+    }
+    Ok(())
+}
+
+/// The run's pictures: `learning_curve.png`, and for models with glimpses `heatmap.png`;
+/// `episode.gif` for all.
+pub(super) fn run_images(exp: &Experiment, dir: &Path, recording: &Recording) -> Result<()> {
+    let episodes = read_episodes(dir).unwrap_or_default();
+    learning_curves(
+        &[(exp.run_name(), episodes)],
+        &exp.summary_line(),
+        &dir.join("learning_curve.png"),
+    )?;
+    let retina = exp
+        .algo
+        .has_glimpse()
+        .then(|| {
+            Retina::new(
+                &RetinaConfig::new(exp.glimpse, exp.patches),
+                recording.frame,
+            )
+        })
+        .transpose()?;
+    if let Some(retina) = &retina
+        && !recording.is_empty()
+    {
+        heatmap(
+            recording,
+            retina,
+            &format!("glimpse centres, one test episode ({})", exp.run_name()),
+            &dir.join("heatmap.png"),
+        )?;
+    }
+    if !recording.is_empty() {
+        episode_gif(recording, retina.as_ref(), &dir.join("episode.gif"), 250)?;
+    }
+    Ok(())
+}
+
+/// A report row's key: game, model, patches, glimpse size.
+type RowKey = (String, String, Option<usize>, Option<usize>);
+
+/// Writes `report.md` and its images into `out` from the run directories `dirs` (each with
+/// a `results.json`), one table row per (game, model, glimpse) with mean +- std over seeds.
+/// Returns the report's path.
+///
+/// # Errors
+/// No run with results among `dirs`; file or drawing errors.
+pub fn write_report(dirs: &[PathBuf], out: &Path) -> Result<PathBuf> {
+    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let mut groups: BTreeMap<RowKey, Vec<(PathBuf, Results)>> = BTreeMap::new();
+    let mut skipped = Vec::new();
+    for dir in dirs {
+        match Results::load(dir) {
+            Ok(r) => groups
+                .entry((r.game.clone(), r.algo.clone(), r.patches, r.glimpse))
+                .or_default()
+                .push((dir.clone(), r)),
+            Err(e) => skipped.push(format!("- `{}`: {e}", dir.display())),
+        }
+    }
+    if groups.is_empty() {
+        return Err(format!(
+            "none of the {} directories has results.json: evaluate them first",
+            dirs.len()
+        )
+        .into());
+    }
+    let mut md = String::from("# gbac report\n\n");
+    let mut by_game: BTreeMap<String, Vec<_>> = BTreeMap::new();
+    for (key, runs) in groups {
+        by_game.entry(key.0.clone()).or_default().push((key, runs));
+    }
+    for (game, rows) in by_game {
+        let env_id = &rows[0].1[0].1.env_id;
+        let _ = writeln!(md, "## {game} (`{env_id}`)\n");
+        md += "| model | glimpse | pixels / step | parameters | seeds | max train avg | test avg (mean +- std over seeds) | steps/s |\n";
+        md += "|---|---|---|---|---|---|---|---|\n";
+        let mut images = String::new();
+        for ((_, algo, patches, glimpse), runs) in &rows {
+            let glimpse_name = match (patches, glimpse) {
+                (Some(p), Some(g)) => format!("{p}p x {g}"),
+                _ => "full frame".into(),
+            };
+            let tests: Vec<f64> = runs.iter().map(|(_, r)| r.test_mean).collect();
+            let trains: Vec<f64> = runs.iter().filter_map(|(_, r)| r.train_max_avg).collect();
+            let (tm, ts) = mean_std(&tests);
+            let (rm, rs) = mean_std(&trains);
+            let rate = runs.iter().map(|(_, r)| r.steps_per_s).sum::<f64>() / runs.len() as f64;
+            let r0 = &runs[0].1;
+            let _ = writeln!(
+                md,
+                "| {algo} | {glimpse_name} | {} | {} | {} | {} | {tm:.2} +- {ts:.2} | {rate:.0} |",
+                r0.pixels_per_step,
+                r0.parameters,
+                runs.iter()
+                    .map(|(_, r)| r.seed.to_string())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                if trains.is_empty() {
+                    "-".into()
+                } else {
+                    format!("{rm:.2} +- {rs:.2}")
+                },
+            );
+            let slug = format!("{game}-{algo}-{}", glimpse_name.replace(' ', ""));
+            let curves: Vec<(String, Vec<EpisodeRecord>)> = runs
+                .iter()
+                .map(|(d, r)| {
+                    (
+                        format!("seed {}", r.seed),
+                        read_episodes(d).unwrap_or_default(),
+                    )
+                })
+                .collect();
+            let curve = format!("{slug}-curves.png");
+            learning_curves(
+                &curves,
+                &format!("{game}: {algo}, {glimpse_name}"),
+                &out.join(&curve),
+            )?;
+            let _ = writeln!(
+                images,
+                "### {algo}, {glimpse_name}\n\n![learning curves]({curve})\n"
+            );
+            let (dir, r) = &runs[0];
+            for (file, what) in [
+                ("heatmap.png", "glimpse heatmap"),
+                ("episode.gif", "test episode"),
+            ] {
+                let src = dir.join(file);
+                if src.is_file() {
+                    let name = format!("{slug}-s{}-{file}", r.seed);
+                    std::fs::copy(&src, out.join(&name))
+                        .map_err(|e| format!("{}: {e}", src.display()))?;
+                    let _ = writeln!(images, "![{what}, seed {}]({name})\n", r.seed);
+                }
+            }
+        }
+        md += "\n";
+        md += &images;
+    }
+    if !skipped.is_empty() {
+        md += "## Skipped\n\n";
+        md += &skipped.join("\n");
+        md += "\n";
+    }
+    let path = out.join("report.md");
+    std::fs::write(&path, md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    Ok(path)
+}

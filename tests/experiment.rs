@@ -1,0 +1,213 @@
+//! The experiment commands: defaults, flags, the sweep's Slurm script, and a short
+//! multi-seed Catch run through training, testing and the report.
+
+use std::path::{Path, PathBuf};
+
+use clap::Parser;
+use gbac::experiment::cli::{Cli, Command, run};
+use gbac::experiment::report::write_report;
+use gbac::experiment::{Algo, Experiment, Game, Results, sweep};
+
+fn parse(args: &[&str]) -> Cli {
+    Cli::try_parse_from(std::iter::once("pong").chain(args.iter().copied())).unwrap()
+}
+
+#[test]
+fn pong_with_no_flags_is_the_papers_gbac() {
+    let exp = parse(&[]).run.experiment(Game::Pong);
+    assert_eq!(exp.algo, Algo::Gbac);
+    assert_eq!((exp.patches, exp.glimpse), (3, 40));
+    assert_eq!(exp.train.total_timesteps, 15_000_000);
+    assert_eq!((exp.train.num_envs, exp.train.num_steps), (8, 128));
+    assert_eq!(
+        (exp.train.learning_rate, exp.train.loc_learning_rate),
+        (2.5e-4, 3e-5)
+    );
+    assert_eq!(exp.location_sigma, 0.1);
+    assert_eq!(exp.run_name(), "pong-gbac-3p40-s1");
+    assert_eq!(exp.summary().unwrap().total(), 1_729_449);
+    assert_eq!(exp.pixels_per_step(), 4_800);
+    let car = parse(&[]).run.experiment(Game::CarRacing);
+    assert_eq!(
+        (car.patches, car.train.num_envs, car.train.num_steps),
+        (2, 1, 2048)
+    );
+    assert_eq!(car.summary().unwrap().total(), 2_244_393);
+}
+
+#[test]
+fn flags_override_the_games_defaults() {
+    let exp = parse(&[
+        "--algo",
+        "ppo-lstm",
+        "--total-steps",
+        "1000",
+        "--num-envs",
+        "2",
+        "--learning-rate",
+        "0.001",
+        "--seed",
+        "7",
+        "--resize",
+        "--env-backend",
+        "envpool",
+        "--eval-episodes",
+        "5",
+    ])
+    .run
+    .experiment(Game::SpaceInvaders);
+    assert_eq!(exp.algo, Algo::PpoLstm);
+    assert_eq!(exp.train.total_timesteps, 1000);
+    assert_eq!(exp.train.num_envs, 2);
+    assert_eq!(exp.train.learning_rate, 0.001);
+    assert_eq!(exp.backend, gbac::gym::Backend::Envpool);
+    assert_eq!(exp.eval_episodes, 5);
+    assert_eq!(exp.run_name(), "space_invaders-ppo-lstm-84-s7");
+    assert_eq!(exp.model_frame().to_string(), "1x84x84");
+    assert!(Cli::try_parse_from(["pong", "--env-backend", "mujoco"]).is_err());
+    assert!(matches!(
+        parse(&["eval", "--run-dir", "x"]).command,
+        Some(Command::Eval { .. })
+    ));
+}
+
+#[test]
+fn bad_settings_are_clear_errors() {
+    let mut exp = Experiment::new(Game::Pong, Algo::Gbac);
+    exp.patches = 4;
+    exp.glimpse = 80;
+    let err = exp.validate().unwrap_err().to_string();
+    assert!(err.contains("glimpse 4p x 80"), "{err}");
+    let mut exp = Experiment::new(Game::Catch, Algo::Gbac);
+    exp.resize = true;
+    assert!(
+        exp.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("--resize is for Atari")
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let err = Experiment::new(Game::Catch, Algo::Gbac)
+        .evaluate(dir.path())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("has no checkpoint to test"), "{err}");
+    assert!(
+        Experiment::load(dir.path())
+            .unwrap_err()
+            .to_string()
+            .contains("not a gbac run directory")
+    );
+    assert!(write_report(&[dir.path().to_path_buf()], &dir.path().join("r")).is_err());
+}
+
+#[test]
+fn the_sweep_skips_what_does_not_fit_and_writes_a_job_array() {
+    let base = Experiment::new(Game::CarRacing, Algo::Gbac);
+    let (runs, notes) = sweep::grid(&base, &[1, 2, 3], &[20, 40], &[1, 2], Path::new("runs/sw"));
+    // 96x96: 3 patches of 40 need 160 pixels.
+    assert_eq!(notes.len(), 1, "{notes:?}");
+    assert!(notes[0].contains("3p x 40"));
+    assert_eq!(runs.len(), 5 * 2);
+    assert_eq!(
+        runs[0].dir,
+        PathBuf::from("runs/sw/car_racing-gbac-1p20-s1")
+    );
+    let script = sweep::slurm_script(&runs, "car_racing", Path::new("/home/a user/gbac"));
+    assert!(script.starts_with("#!/bin/bash\n"));
+    assert!(script.contains("#SBATCH --array=0-9\n"));
+    assert!(
+        script.contains("cd '/home/a user/gbac'\n"),
+        "paths are quoted"
+    );
+    assert!(script.contains("  9) ARGS=(--algo gbac --patches 3 --glimpse 20 "));
+    assert!(script.contains("--run-dir runs/sw/car_racing-gbac-3p20-s2"));
+    assert!(script.contains("exec cargo run --release --example car_racing -- \"${ARGS[@]}\""));
+    // The flags written for a run parse back to the same experiment.
+    let args = sweep::experiment_args(&runs[3].experiment, &runs[3].dir);
+    let cli = Cli::try_parse_from(std::iter::once("car_racing".to_owned()).chain(args)).unwrap();
+    assert_eq!(cli.run.experiment(Game::CarRacing), runs[3].experiment);
+    // bash agrees that the script is well formed.
+    let check = std::process::Command::new("bash")
+        .args(["-n", "-c", &script])
+        .status();
+    if let Ok(status) = check {
+        assert!(status.success());
+    }
+}
+
+/// Two seeds of a short Catch run: trained, tested, reported with a table and pictures.
+#[test]
+fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("seeds");
+    let cli = Cli::try_parse_from([
+        "catch",
+        "seeds",
+        "--seeds",
+        "2",
+        "--total-steps",
+        "2048",
+        "--eval-episodes",
+        "4",
+        "--run-dir",
+        root.to_str().unwrap(),
+    ])
+    .unwrap();
+    run(Game::Catch, cli).unwrap();
+    for seed in [3, 4] {
+        let run_dir = root.join(format!("catch-gbac-2p12-s{seed}"));
+        let r = Results::load(&run_dir).unwrap();
+        assert_eq!(
+            (r.seed, r.test_episodes, r.algo.as_str()),
+            (seed, 4, "gbac")
+        );
+        assert!(r.test_mean >= -5.0 && r.test_mean <= 5.0);
+        assert_eq!(r.steps, 2048);
+        for file in [
+            "best.ckpt",
+            "latest.ckpt",
+            "metrics.jsonl",
+            "episodes.jsonl",
+            "results.json",
+            "learning_curve.png",
+            "heatmap.png",
+            "episode.gif",
+        ] {
+            let path = run_dir.join(file);
+            assert!(
+                path.metadata().map(|m| m.len() > 0).unwrap_or(false),
+                "{} missing",
+                path.display()
+            );
+        }
+        assert_eq!(
+            &std::fs::read(run_dir.join("heatmap.png")).unwrap()[1..4],
+            b"PNG"
+        );
+        assert_eq!(
+            &std::fs::read(run_dir.join("episode.gif")).unwrap()[..6],
+            b"GIF89a"
+        );
+    }
+    let report = std::fs::read_to_string(root.join("report").join("report.md")).unwrap();
+    assert!(report.contains("| gbac | 2p x 12 | 288 |"), "{report}");
+    assert!(
+        report.contains("| 3, 4 |"),
+        "both seeds in one row: {report}"
+    );
+    assert!(
+        report.contains("![learning curves](catch-gbac-2px12-curves.png)"),
+        "{report}"
+    );
+    assert!(
+        root.join("report")
+            .join("catch-gbac-2px12-curves.png")
+            .is_file()
+    );
+    assert!(
+        root.join("report")
+            .join("catch-gbac-2px12-s3-heatmap.png")
+            .is_file()
+    );
+}
