@@ -3,6 +3,7 @@
 use std::path::Path;
 use std::time::Instant;
 
+use gbac_envs::wrappers::ObservationNormalizer;
 use gbac_networks::{ActMode, Agent, Frames};
 use gbac_ppo::{Checkpoint, RunDir, load_model_bytes};
 use rand::SeedableRng;
@@ -110,7 +111,21 @@ pub(super) fn evaluate(exp: &Experiment, dir: &Path) -> Result<Results> {
                     )
                 })?
                 .valid();
-            let (returns, recording) = play(&model, exp)?;
+            let norm = match (
+                &self.checkpoint.meta.obs_norm,
+                exp.train.normalize_observations,
+            ) {
+                (Some(stats), true) => Some(ObservationNormalizer::from_stats(stats.clone())),
+                (None, true) => {
+                    return Err(format!(
+                        "{}: the run normalises observations but its checkpoint has no statistics",
+                        self.dir.display()
+                    )
+                    .into());
+                }
+                _ => None,
+            };
+            let (returns, recording) = play(&model, exp, norm)?;
             Ok((returns, recording, parameters))
         }
     }
@@ -160,7 +175,12 @@ fn latest_elapsed(run: &RunDir) -> Option<f64> {
 const RECORD_STEPS: usize = 4000;
 
 /// Plays test episodes until `exp.eval_episodes` are done; records env 0's first one.
-fn play<A: Agent>(model: &A, exp: &Experiment) -> Result<(Vec<f64>, Recording)> {
+/// With `norm`, frames are normalised with the training run's frozen statistics.
+fn play<A: Agent>(
+    model: &A,
+    exp: &Experiment,
+    norm: Option<ObservationNormalizer>,
+) -> Result<(Vec<f64>, Recording)> {
     let n = exp.train.num_envs.min(exp.eval_episodes).max(1);
     let mut envs = exp.make_envs(n)?;
     let seed = exp.train.seed.wrapping_add(1_000_003);
@@ -172,16 +192,19 @@ fn play<A: Agent>(model: &A, exp: &Experiment) -> Result<(Vec<f64>, Recording)> 
     let mut returns = Vec::with_capacity(exp.eval_episodes);
     let mut recording = Recording::new(exp.game.frame(exp.resize), frame.channels);
     let mut recording_done = false;
+    let mut norm = norm;
+    let mut normalised = vec![0.0f32; if norm.is_some() { n * frame.len() } else { 0 }];
     let started = Instant::now();
     let mut last_print = Instant::now();
     while returns.len() < exp.eval_episodes {
-        let act = model.act(
-            Frames::U8(envs.observations()),
-            &starts,
-            &state,
-            ActMode::Sample,
-            &mut rng,
-        )?;
+        let frames = match &mut norm {
+            Some(norm) => {
+                norm.normalize(envs.observations(), n, false, &mut normalised);
+                Frames::F32(&normalised)
+            }
+            None => Frames::U8(envs.observations()),
+        };
+        let act = model.act(frames, &starts, &state, ActMode::Sample, &mut rng)?;
         if !recording_done {
             let location = act.glimpse_locations.as_ref().map(|l| l[0]);
             recording.push(&envs.observations()[..frame.len()], location);

@@ -47,6 +47,9 @@ pub struct CheckpointMeta {
     pub elapsed_s: f64,
     /// The run's configuration.
     pub config: TrainConfig,
+    /// The observation normaliser's statistics, when the run normalises observations.
+    #[serde(default)]
+    pub obs_norm: Option<gbac_envs::wrappers::RunningMeanStd>,
 }
 
 /// A checkpoint's parts, in memory.

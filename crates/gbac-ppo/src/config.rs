@@ -56,6 +56,10 @@ pub struct TrainConfig {
     pub adam_eps: f64,
     /// Seed of everything: weights, envs, sampling, minibatch order.
     pub seed: u64,
+    /// Normalise observations per pixel with running statistics before the model sees
+    /// them (CarRacing, spec §6); the frames then reach the model as `f32`.
+    #[serde(default)]
+    pub normalize_observations: bool,
     /// Quirks of the paper's code, all off by default (spec §5).
     pub quirks: Quirks,
 }
@@ -98,6 +102,7 @@ impl TrainConfig {
             target_kl: None,
             adam_eps: 1e-5,
             seed: 1,
+            normalize_observations: false,
             quirks: Quirks::default(),
         }
     }
@@ -114,6 +119,7 @@ impl TrainConfig {
             clip_coef: 0.2,
             ent_coef: 0.0,
             learning_rate: 3e-4,
+            normalize_observations: true,
             ..Self::atari()
         }
     }
@@ -123,7 +129,37 @@ impl TrainConfig {
         self.num_envs * self.num_steps
     }
 
-    /// Envs per minibatch.
+    /// Sequences each env's rollout is cut into for the minibatches: 1 when `num_envs` is a
+    /// multiple of `num_minibatches` (whole env sequences), else `num_minibatches /
+    /// num_envs` equal pieces, each replayed from the recurrent state at its start
+    /// (CarRacing's one env and 32 minibatches: 32 sequences of 64 steps).
+    ///
+    /// ```
+    /// use gbac_ppo::TrainConfig;
+    ///
+    /// assert_eq!(TrainConfig::atari().chunks_per_env(), 1);
+    /// let car = TrainConfig::car_racing();
+    /// assert_eq!((car.chunks_per_env(), car.sequence_length(), car.sequences_per_minibatch()), (32, 64, 1));
+    /// ```
+    pub fn chunks_per_env(&self) -> usize {
+        if self.num_envs.is_multiple_of(self.num_minibatches.max(1)) {
+            1
+        } else {
+            self.num_minibatches / self.num_envs.max(1)
+        }
+    }
+
+    /// Steps per minibatch sequence.
+    pub fn sequence_length(&self) -> usize {
+        self.num_steps / self.chunks_per_env()
+    }
+
+    /// Sequences per minibatch.
+    pub fn sequences_per_minibatch(&self) -> usize {
+        self.num_envs * self.chunks_per_env() / self.num_minibatches.max(1)
+    }
+
+    /// Envs per minibatch (whole-env minibatches; see [`TrainConfig::sequences_per_minibatch`]).
     pub fn envs_per_minibatch(&self) -> usize {
         self.num_envs / self.num_minibatches.max(1)
     }
@@ -152,10 +188,17 @@ impl TrainConfig {
                 "num_envs, num_steps, num_minibatches and update_epochs must be positive".into(),
             );
         }
-        if !self.num_envs.is_multiple_of(self.num_minibatches) {
+        let whole = self.num_envs.is_multiple_of(self.num_minibatches);
+        let cut = self.num_minibatches.is_multiple_of(self.num_envs)
+            && self
+                .num_steps
+                .is_multiple_of(self.num_minibatches / self.num_envs);
+        if !whole && !cut {
             return bad(format!(
-                "num_envs ({}) must be a multiple of num_minibatches ({}): recurrent minibatches hold whole env sequences; CarRacing's single env needs its own split",
-                self.num_envs, self.num_minibatches
+                "num_envs ({}) must be a multiple of num_minibatches ({}) (minibatches of whole env \
+                 sequences), or num_minibatches a multiple of num_envs with num_steps ({}) divisible \
+                 by their ratio (each env's rollout cut into equal sequences)",
+                self.num_envs, self.num_minibatches, self.num_steps
             ));
         }
         if self.num_updates() == 0 {

@@ -2,7 +2,8 @@
 
 use gbac_networks::{Actions, ActionsRef, Frames, RecurrentState, SequenceBatch};
 
-/// One rollout's data. Frames stay `u8` (a 210x160 gray frame is 33.6 kB, not 134 kB of f32).
+/// One rollout's data. Frames stay `u8` (a 210x160 gray frame is 33.6 kB, not 134 kB of
+/// f32), unless observations are normalised (`frames_f32` then holds them).
 #[derive(Debug, Clone)]
 pub struct Rollout {
     /// Steps `T`.
@@ -11,8 +12,10 @@ pub struct Rollout {
     pub num_envs: usize,
     /// Values per frame.
     pub frame_len: usize,
-    /// Frames `[T, N, C, H, W]`.
+    /// Frames `[T, N, C, H, W]` (empty when `frames_f32` is used).
     pub frames: Vec<u8>,
+    /// Normalised frames `[T, N, C, H, W]`, when the trainer normalises observations.
+    pub frames_f32: Vec<f32>,
     /// `[T, N]`: the frame starts a new episode.
     pub starts: Vec<bool>,
     /// Actions taken, `[T, N]` (or `[T, N, dims]`), as sampled (unclipped).
@@ -31,6 +34,11 @@ pub struct Rollout {
     pub location_log_probs: Vec<f32>,
     /// The recurrent state before the first step.
     pub initial_state: RecurrentState,
+    /// Sequences each env's steps are cut into for minibatches (1: whole envs).
+    pub chunks: usize,
+    /// The recurrent state before the first step of chunks `1..chunks` (chunk 0's is
+    /// `initial_state`).
+    pub chunk_states: Vec<RecurrentState>,
     /// GAE advantages.
     pub advantages: Vec<f32>,
     /// GAE returns.
@@ -40,9 +48,10 @@ pub struct Rollout {
 /// The rows of a set of envs, gathered time-major, with owned buffers for a [`SequenceBatch`].
 #[derive(Debug, Clone)]
 pub struct Minibatch {
-    /// Envs in the minibatch, in order.
+    /// Sequences in the minibatch, in order (env `e` of chunk `c` is `c * N + e`).
     pub envs: Vec<usize>,
     frames: Vec<u8>,
+    frames_f32: Vec<f32>,
     starts: Vec<bool>,
     actions: Actions,
     glimpse_locations: Vec<[f32; 2]>,
@@ -61,14 +70,15 @@ pub struct Minibatch {
     num_steps: usize,
 }
 
-fn gather<T: Copy>(src: &[T], steps: usize, n: usize, per: usize, envs: &[usize]) -> Vec<T> {
+/// Rows of sequences `(first step, env)` of `len` steps each, gathered time-major.
+fn gather<T: Copy>(src: &[T], n: usize, per: usize, len: usize, seqs: &[(usize, usize)]) -> Vec<T> {
     if src.is_empty() {
         return Vec::new();
     }
-    let mut out = Vec::with_capacity(steps * envs.len() * per);
-    for t in 0..steps {
-        for &e in envs {
-            let k = (t * n + e) * per;
+    let mut out = Vec::with_capacity(len * seqs.len() * per);
+    for t in 0..len {
+        for &(start, e) in seqs {
+            let k = ((start + t) * n + e) * per;
             out.extend_from_slice(&src[k..k + per]);
         }
     }
@@ -76,30 +86,67 @@ fn gather<T: Copy>(src: &[T], steps: usize, n: usize, per: usize, envs: &[usize]
 }
 
 impl Rollout {
-    /// The sequences of `envs`, time-major.
-    pub fn minibatch(&self, envs: &[usize]) -> Minibatch {
-        let (t, n) = (self.num_steps, self.num_envs);
+    /// Sequences in the rollout, `N * chunks`.
+    pub fn num_sequences(&self) -> usize {
+        self.num_envs * self.chunks.max(1)
+    }
+
+    /// Steps per sequence, `T / chunks`.
+    pub fn sequence_length(&self) -> usize {
+        self.num_steps / self.chunks.max(1)
+    }
+
+    /// The sequences `seqs` (env `e` of chunk `c` is `c * N + e`; with one chunk, envs),
+    /// time-major, each from the recurrent state at its start.
+    ///
+    /// # Panics
+    /// If a sequence is out of range.
+    pub fn minibatch(&self, seqs: &[usize]) -> Minibatch {
+        let (n, len) = (self.num_envs, self.sequence_length());
+        let pairs: Vec<(usize, usize)> = seqs.iter().map(|&s| ((s / n) * len, s % n)).collect();
+        assert!(
+            seqs.iter().all(|&s| s < self.num_sequences()),
+            "sequence out of range"
+        );
         let actions = match &self.actions {
-            Actions::Discrete(a) => Actions::Discrete(gather(a, t, n, 1, envs)),
+            Actions::Discrete(a) => Actions::Discrete(gather(a, n, 1, len, &pairs)),
             Actions::Continuous { dim, values } => Actions::Continuous {
                 dim: *dim,
-                values: gather(values, t, n, *dim, envs),
+                values: gather(values, n, *dim, len, &pairs),
             },
         };
+        let initial_state = if self.chunks <= 1 {
+            self.initial_state.select(seqs)
+        } else {
+            RecurrentState::cat(
+                seqs.iter()
+                    .map(|&s| {
+                        let c = s / n;
+                        let state = if c == 0 {
+                            &self.initial_state
+                        } else {
+                            &self.chunk_states[c - 1]
+                        };
+                        state.select(&[s % n])
+                    })
+                    .collect(),
+            )
+        };
         Minibatch {
-            envs: envs.to_vec(),
-            frames: gather(&self.frames, t, n, self.frame_len, envs),
-            starts: gather(&self.starts, t, n, 1, envs),
+            envs: seqs.to_vec(),
+            frames: gather(&self.frames, n, self.frame_len, len, &pairs),
+            frames_f32: gather(&self.frames_f32, n, self.frame_len, len, &pairs),
+            starts: gather(&self.starts, n, 1, len, &pairs),
             actions,
-            glimpse_locations: gather(&self.glimpse_locations, t, n, 1, envs),
-            locations: gather(&self.locations, t, n, 1, envs),
-            initial_state: self.initial_state.select(envs),
-            log_probs: gather(&self.log_probs, t, n, 1, envs),
-            location_log_probs: gather(&self.location_log_probs, t, n, 1, envs),
-            values: gather(&self.values, t, n, 1, envs),
-            advantages: gather(&self.advantages, t, n, 1, envs),
-            returns: gather(&self.returns, t, n, 1, envs),
-            num_steps: t,
+            glimpse_locations: gather(&self.glimpse_locations, n, 1, len, &pairs),
+            locations: gather(&self.locations, n, 1, len, &pairs),
+            initial_state,
+            log_probs: gather(&self.log_probs, n, 1, len, &pairs),
+            location_log_probs: gather(&self.location_log_probs, n, 1, len, &pairs),
+            values: gather(&self.values, n, 1, len, &pairs),
+            advantages: gather(&self.advantages, n, 1, len, &pairs),
+            returns: gather(&self.returns, n, 1, len, &pairs),
+            num_steps: len,
         }
     }
 }
@@ -108,7 +155,11 @@ impl Minibatch {
     /// The batch the agent evaluates.
     pub fn batch(&self) -> SequenceBatch<'_> {
         SequenceBatch {
-            frames: Frames::U8(&self.frames),
+            frames: if self.frames_f32.is_empty() {
+                Frames::U8(&self.frames)
+            } else {
+                Frames::F32(&self.frames_f32)
+            },
             num_steps: self.num_steps,
             num_envs: self.envs.len(),
             dones: &self.starts,

@@ -9,6 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use gbac_envs::VecEnv;
+use gbac_envs::wrappers::ObservationNormalizer;
 use gbac_networks::lstm::LstmState;
 use gbac_networks::{ActMode, Agent, Frames, RecurrentState};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -108,6 +109,18 @@ pub struct Trainer<A: Agent + Clone, V: VecEnv> {
     progress: ProgressMode,
     checkpoint_every: u64,
     last_metrics: Option<Metrics>,
+    /// Per-pixel observation normalisation (CarRacing), with the current frames normalised.
+    obs_norm: Option<ObservationNormalizer>,
+    obs_buf: Vec<f32>,
+}
+
+/// The frames the model reads now: the envs' own, or their normalised copy.
+fn current<'a>(norm: &Option<ObservationNormalizer>, buf: &'a [f32], raw: &'a [u8]) -> Frames<'a> {
+    if norm.is_some() {
+        Frames::F32(buf)
+    } else {
+        Frames::U8(raw)
+    }
 }
 
 fn update_rng(seed: u64, update: u64) -> Xoshiro256PlusPlus {
@@ -143,7 +156,16 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         }
         envs.reset(config.seed)?;
         let n = config.num_envs;
+        let mut obs_buf = Vec::new();
+        let obs_norm = config.normalize_observations.then(|| {
+            let mut norm = ObservationNormalizer::new(frame_len);
+            obs_buf = vec![0.0; n * frame_len];
+            norm.normalize(envs.observations(), n, true, &mut obs_buf);
+            norm
+        });
         Ok(Self {
+            obs_norm,
+            obs_buf,
             optimizers: Optimizers::new(&model, &config),
             state: model.valid().initial_state(n),
             model,
@@ -213,13 +235,23 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         trainer.recent = m.recent_returns.into_iter().zip(m.recent_lengths).collect();
         trainer.best_avg = m.best_avg_return;
         trainer.elapsed_before = m.elapsed_s;
-        if !trainer.restore_rollout(&ckpt.env_state, &ckpt.rollout_state) {
+        let restored_norm = m.obs_norm.clone();
+        let exact = trainer.restore_rollout(&ckpt.env_state, &ckpt.rollout_state);
+        if let (Some(stats), true) = (restored_norm, trainer.obs_norm.is_some()) {
+            trainer.obs_norm = Some(ObservationNormalizer::from_stats(stats));
+        }
+        if !exact {
             // The envs cannot be restored: restart them with seeds no earlier run used.
             let seed = trainer
                 .config
                 .seed
                 .wrapping_add(m.update.wrapping_mul(trainer.config.num_envs as u64));
             trainer.envs.reset(seed)?;
+        }
+        if let Some(norm) = &mut trainer.obs_norm {
+            // Restored frames were counted in the saved statistics; a restart's are new.
+            let n = trainer.config.num_envs;
+            norm.normalize(trainer.envs.observations(), n, !exact, &mut trainer.obs_buf);
         }
         trainer.with_run_dir(run.root)
     }
@@ -375,6 +407,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             best_avg_return: self.best_avg,
             elapsed_s: self.elapsed_before + started.elapsed().as_secs_f64(),
             config: self.config.clone(),
+            obs_norm: self.obs_norm.as_ref().map(|n| n.stats().clone()),
         }
     }
 
@@ -546,7 +579,11 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             num_steps: t_max,
             num_envs: n,
             frame_len: self.frame_len,
-            frames: Vec::with_capacity(t_max * n * self.frame_len),
+            frames: Vec::with_capacity(if self.obs_norm.is_some() {
+                0
+            } else {
+                t_max * n * self.frame_len
+            }),
             starts: Vec::with_capacity(t_max * n),
             actions: valid.action_spec().no_actions(),
             log_probs: Vec::new(),
@@ -556,16 +593,27 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             locations: Vec::new(),
             location_log_probs: Vec::new(),
             initial_state: self.state.clone(),
+            chunks: self.config.chunks_per_env(),
+            chunk_states: Vec::new(),
+            frames_f32: Vec::new(),
             advantages: Vec::new(),
             returns: Vec::new(),
         };
         let mut finished = Vec::new();
-        for _ in 0..t_max {
-            r.frames.extend_from_slice(self.envs.observations());
+        let seq_len = self.config.sequence_length();
+        for t in 0..t_max {
+            if r.chunks > 1 && t > 0 && t % seq_len == 0 {
+                r.chunk_states.push(self.state.clone());
+            }
+            if self.obs_norm.is_some() {
+                r.frames_f32.extend_from_slice(&self.obs_buf);
+            } else {
+                r.frames.extend_from_slice(self.envs.observations());
+            }
             r.starts.extend_from_slice(&self.starts);
             let t0 = Instant::now();
             let act = valid.act(
-                Frames::U8(self.envs.observations()),
+                current(&self.obs_norm, &self.obs_buf, self.envs.observations()),
                 &self.starts,
                 &self.state,
                 ActMode::Sample,
@@ -612,11 +660,23 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             for (i, start) in self.starts.iter_mut().enumerate() {
                 *start = step.done(i);
             }
+            if let Some(norm) = &mut self.obs_norm {
+                norm.normalize(self.envs.observations(), n, true, &mut self.obs_buf);
+            }
             env_s += t1.elapsed().as_secs_f64();
             let t2 = Instant::now();
             if !truncated.is_empty() {
                 let sub = act.state.select(&truncated);
-                let v = valid.value(Frames::U8(&finals), &vec![false; truncated.len()], &sub)?;
+                let mut finals_f32 = Vec::new();
+                let frames = match &mut self.obs_norm {
+                    Some(norm) => {
+                        finals_f32.resize(finals.len(), 0.0);
+                        norm.normalize(&finals, truncated.len(), false, &mut finals_f32);
+                        Frames::F32(&finals_f32)
+                    }
+                    None => Frames::U8(&finals),
+                };
+                let v = valid.value(frames, &vec![false; truncated.len()], &sub)?;
                 for (k, &i) in truncated.iter().enumerate() {
                     r.rewards[first_reward + i] += (self.config.gamma * f64::from(v[k])) as f32;
                 }
@@ -633,7 +693,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                 .push_back((e.episodic_return, e.episodic_length));
         }
         let next_value = valid.value(
-            Frames::U8(self.envs.observations()),
+            current(&self.obs_norm, &self.obs_buf, self.envs.observations()),
             &self.starts,
             &self.state,
         )?;

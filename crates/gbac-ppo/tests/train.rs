@@ -178,7 +178,13 @@ fn params<M: Module>(model: &M) -> Vec<f32> {
 }
 
 fn straight_vs_resumed<A: gbac_networks::Agent + Clone>(make: impl Fn() -> A) {
-    let cfg = config(8 * 32 * 4);
+    straight_vs_resumed_with(config(8 * 32 * 4), make);
+}
+
+fn straight_vs_resumed_with<A: gbac_networks::Agent + Clone>(
+    cfg: TrainConfig,
+    make: impl Fn() -> A,
+) {
     let mut straight = Trainer::new(make(), envs(8), cfg.clone())
         .unwrap()
         .with_progress(ProgressMode::Silent);
@@ -192,6 +198,10 @@ fn straight_vs_resumed<A: gbac_networks::Agent + Clone>(make: impl Fn() -> A) {
         .unwrap();
     first.train_until(2).unwrap();
     drop(first);
+    let meta = gbac_ppo::Checkpoint::load(&dir.path().join("latest.ckpt"))
+        .unwrap()
+        .meta;
+    assert_eq!(meta.obs_norm.is_some(), meta.config.normalize_observations);
     let mut second = Trainer::resume(dir.path(), make(), envs(8))
         .unwrap()
         .with_progress(ProgressMode::Silent);
@@ -226,6 +236,62 @@ fn stop_and_resume_equals_an_uninterrupted_run() {
             .init(&device)
             .unwrap()
     });
+}
+
+/// CarRacing's shape of run: fewer envs than minibatches (each env's rollout cut into
+/// sequences replayed from their own start states) and per-pixel observation
+/// normalisation; it trains, and resumes exactly, normaliser statistics included.
+#[test]
+fn cut_sequences_and_normalised_observations_train_and_resume_exactly() {
+    let device = Device::flex().autodiff();
+    let cfg = TrainConfig {
+        num_envs: 2,
+        num_steps: 32,
+        num_minibatches: 4,
+        total_timesteps: 2 * 32 * 4,
+        normalize_observations: true,
+        ..config(0)
+    };
+    assert_eq!((cfg.chunks_per_env(), cfg.sequence_length()), (2, 16));
+    let envs2 = || envs(2);
+    let mut t = Trainer::new(small_ppo_lstm(&device), envs2(), cfg.clone())
+        .unwrap()
+        .with_progress(ProgressMode::Silent);
+    t.train().unwrap();
+    let m = t.last_metrics().unwrap();
+    assert!(m.value_loss.is_finite() && m.action_approx_kl.is_finite());
+    // 2 envs per trainer, as configured.
+    let make = || small_ppo_lstm(&device);
+    let mut straight = Trainer::new(make(), envs2(), cfg.clone())
+        .unwrap()
+        .with_progress(ProgressMode::Silent);
+    straight.train().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut first = Trainer::new(make(), envs2(), cfg)
+        .unwrap()
+        .with_progress(ProgressMode::Silent)
+        .with_run_dir(dir.path())
+        .unwrap();
+    first.train_until(2).unwrap();
+    drop(first);
+    let meta = gbac_ppo::Checkpoint::load(&dir.path().join("latest.ckpt"))
+        .unwrap()
+        .meta;
+    assert!(
+        meta.obs_norm.as_ref().is_some_and(|s| s.count() > 100.0),
+        "statistics saved"
+    );
+    let mut second = Trainer::resume(dir.path(), make(), envs2())
+        .unwrap()
+        .with_progress(ProgressMode::Silent);
+    second.train().unwrap();
+    let (a, b) = (params(straight.model()), params(second.model()));
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(worst <= 1e-6, "resumed parameters differ by up to {worst}");
 }
 
 /// A NaN reward in update 2: the run stops with an error naming update 2, and update 1's

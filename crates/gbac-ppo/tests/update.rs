@@ -21,9 +21,17 @@ fn model(device: &Device) -> Gbac {
 /// A rollout on blank frames whose advantage is `+1` where the sampled location's row is
 /// above the mean and where action 2 was taken, `-1` elsewhere.
 fn rollout(model: &Gbac, envs: usize, steps: usize) -> Rollout {
+    rollout_in_chunks(model, envs, steps, 1)
+}
+
+/// The same rollout with each env's steps cut into `chunks` sequences; with more than one
+/// chunk the frames are textured, so that the recurrent state is not all zeros.
+fn rollout_in_chunks(model: &Gbac, envs: usize, steps: usize, chunks: usize) -> Rollout {
     let valid = model.valid();
     let frame_len = 24 * 24;
-    let frames = vec![0u8; envs * frame_len];
+    let frames: Vec<u8> = (0..envs * frame_len)
+        .map(|i| if chunks > 1 { (i * 37 % 251) as u8 } else { 0 })
+        .collect();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
     let initial = valid.initial_state(envs);
     let mut state = initial.clone();
@@ -41,12 +49,18 @@ fn rollout(model: &Gbac, envs: usize, steps: usize) -> Rollout {
         locations: Vec::new(),
         location_log_probs: Vec::new(),
         initial_state: initial,
+        chunks,
+        chunk_states: Vec::new(),
+        frames_f32: Vec::new(),
         advantages: Vec::new(),
         returns: Vec::new(),
     };
     let mut loc_adv = Vec::new();
     let mut act_adv = Vec::new();
     for t in 0..steps {
+        if chunks > 1 && t > 0 && t % (steps / chunks) == 0 {
+            r.chunk_states.push(state.clone());
+        }
         let starts = vec![t == 0; envs];
         let greedy = valid
             .act(
@@ -185,4 +199,74 @@ fn the_minibatch_mean_location_ratio_is_an_option() {
     // Same first step (all ratios are 1), different afterwards.
     assert_ne!(per_sample.loc_loss, per_minibatch.loc_loss);
     assert!(per_minibatch.loc_clipfrac <= 1.0 && per_sample.loc_clipfrac <= 1.0);
+}
+
+/// A rollout cut into sequences (CarRacing's one env): each sequence replays from the state
+/// stored at its start, giving back the rollout's log-probs; from a zero state it would not.
+#[test]
+fn chunked_sequences_replay_from_their_own_start_state() {
+    let device = Device::flex();
+    let model = model(&device);
+    let r = rollout_in_chunks(&model, 2, 16, 4);
+    assert_eq!(
+        (r.num_sequences(), r.sequence_length(), r.chunk_states.len()),
+        (8, 4, 3)
+    );
+    let valid = model.valid();
+    for seq in [0, 3, 5, 6, 7] {
+        let mb = r.minibatch(&[seq]);
+        let eval = valid.evaluate(&mb.batch()).unwrap();
+        let got: Vec<f32> = eval.action_log_probs.to_data().try_to_vec::<f32>().unwrap();
+        for (g, want) in got.iter().zip(&mb.log_probs) {
+            assert!((g - want).abs() < 2e-5, "sequence {seq}: {g} vs {want}");
+        }
+    }
+    // Two sequences from different chunks in one minibatch.
+    let mb = r.minibatch(&[6, 1]);
+    let got: Vec<f32> = valid
+        .evaluate(&mb.batch())
+        .unwrap()
+        .action_log_probs
+        .to_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    assert!(
+        got.iter()
+            .zip(&mb.log_probs)
+            .all(|(g, w)| (g - w).abs() < 2e-5)
+    );
+    // Values too; and the stored state matters: replaying chunk 2 from the initial state
+    // gives other values (the actor's small initial weights hide it in the log-probs).
+    let mb = r.minibatch(&[4]);
+    let values: Vec<f32> = valid
+        .evaluate(&mb.batch())
+        .unwrap()
+        .values
+        .to_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    assert!(
+        values
+            .iter()
+            .zip(&mb.values)
+            .all(|(g, w)| (g - w).abs() < 2e-5)
+    );
+    let mut wrong = r.clone();
+    wrong.chunk_states[1] = r.initial_state.clone();
+    let mb = wrong.minibatch(&[4]);
+    let values: Vec<f32> = valid
+        .evaluate(&mb.batch())
+        .unwrap()
+        .values
+        .to_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    assert!(
+        values
+            .iter()
+            .zip(&mb.values)
+            .any(|(g, w)| (g - w).abs() > 1e-4),
+        "{values:?} {:?}",
+        mb.values
+    );
 }
