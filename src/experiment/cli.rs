@@ -401,21 +401,33 @@ fn run_all(runs: &[(Experiment, PathBuf)], parallel: bool, resume: bool) -> Resu
     }
 }
 
-/// Run directories among `dirs`: each one with `experiment.json`, or its children that have one.
+/// Run directories among `dirs`: each one with `experiment.json`, or those below it (up to
+/// three levels down, in name order).
 fn expand(dirs: &[PathBuf]) -> Vec<PathBuf> {
+    fn walk(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) {
+        if dir.join(super::EXPERIMENT_FILE).is_file() {
+            out.push(dir.to_path_buf());
+            return;
+        }
+        if depth == 0 {
+            return;
+        }
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        let mut children: Vec<PathBuf> = entries
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.is_dir())
+            .collect();
+        children.sort();
+        for child in children {
+            walk(&child, depth - 1, out);
+        }
+    }
     let mut out = Vec::new();
     for dir in dirs {
-        if dir.join(super::EXPERIMENT_FILE).is_file() {
-            out.push(dir.clone());
-        } else if let Ok(entries) = std::fs::read_dir(dir) {
-            let mut children: Vec<PathBuf> = entries
-                .flatten()
-                .map(|e| e.path())
-                .filter(|p| p.join(super::EXPERIMENT_FILE).is_file())
-                .collect();
-            children.sort();
-            out.extend(children);
-        }
+        walk(dir, 3, &mut out);
     }
     out
 }
