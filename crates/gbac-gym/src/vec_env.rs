@@ -100,20 +100,34 @@ impl GymVecEnv {
         Ok(())
     }
 
-    /// Runs every env's step in its worker, all workers at once.
+    /// Runs every env's step in its worker, all workers at once. Every worker that was
+    /// sent its message has its reply read, even after another worker failed, so that no
+    /// reply is left in a pipe to be mistaken for the answer to a later request.
     fn run_ahead(&mut self, actions: &Actions) -> Result<(), EnvError> {
         let mut items = Vec::new();
-        for (worker, hosted) in self.workers.iter().zip(&self.hosted) {
+        let mut sent = vec![false; self.workers.len()];
+        let mut first_error = None;
+        for (w, (worker, hosted)) in self.workers.iter().zip(&self.hosted).enumerate() {
             items.clear();
             items.extend(hosted.iter().map(|&(i, slot)| (slot, actions.get(i))));
-            lock(worker).send_steps(&items)?;
+            match lock(worker).send_steps(&items) {
+                Ok(()) => sent[w] = true,
+                Err(e) => {
+                    first_error.get_or_insert(e);
+                }
+            }
         }
-        for (worker, hosted) in self.workers.iter().zip(&self.hosted) {
+        for (w, (worker, hosted)) in self.workers.iter().zip(&self.hosted).enumerate() {
+            if !sent[w] {
+                continue;
+            }
             items.clear();
             items.extend(hosted.iter().map(|&(i, slot)| (slot, actions.get(i))));
-            lock(worker).recv_steps(&items)?;
+            if let Err(e) = lock(worker).recv_steps(&items) {
+                first_error.get_or_insert(e);
+            }
         }
-        Ok(())
+        first_error.map_or(Ok(()), Err)
     }
 }
 

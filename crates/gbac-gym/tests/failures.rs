@@ -80,9 +80,20 @@ fn a_dead_worker_is_reported_with_its_envs_and_last_stderr() {
         err.contains("A.L.E: Arcade Learning Environment"),
         "the banner ALE wrote: {err}"
     );
-    // It stays broken: a reset tells the same story, without waiting.
+    // It stays broken: a reset tells the same story, without waiting, and the live
+    // worker's reply to the failed step was read (no stale reply answers the reset).
     let again = message(envs.reset(0));
     assert!(again.contains("worker 1 (envs 2..4)"), "{again}");
+
+    // The first worker dying: the second one's reply is still read.
+    let mut envs = pong(&py).with_num_envs(4).with_workers(2).build().unwrap();
+    envs.reset(0).unwrap();
+    signal(envs.worker_pids()[0], "-KILL");
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    let err = message(envs.step(&Actions::Discrete(vec![0; 4])));
+    assert!(err.contains("worker 0 (envs 0..2)"), "{err}");
+    let again = message(envs.reset(0));
+    assert!(again.contains("worker 0 (envs 0..2)"), "{again}");
 }
 
 #[test]
