@@ -6,6 +6,8 @@ length-prefixed binary protocol (crates/gbac-gym/src/protocol.rs holds the other
     request: u32 length | u8 opcode | body
     reply:   u32 length | u8 status (0 ok, 1 error) | body (error: the traceback, UTF-8)
 
+A step request for n games gets n replies, one per game as it is stepped.
+
 All integers are little-endian. The worker hosts several games ("slots"); each game is
 the part of the paper's wrapper stack that runs at the emulator's frame rate: the raw
 environment, episode statistics over the whole game and no-op resets (Atari), action
@@ -23,7 +25,7 @@ import sys
 import time
 import traceback
 
-PROTOCOL = 1
+PROTOCOL = 2
 OP_HELLO, OP_MAKE, OP_RESET, OP_STEP, OP_CLOSE = 0, 1, 2, 3, 4
 OK, ERROR = 0, 1
 
@@ -406,6 +408,41 @@ def _reply(fd, status, parts):
     _write_all(fd, [HEADER.pack(length, status)] + parts)
 
 
+def _step_all(fd_out, games, body):
+    """Steps each listed game, answering each as soon as it is stepped (one reply per
+    game, so that Rust reads one game's frame while the next is stepped). A game that
+    raises gets an error reply; the others are still stepped and answered."""
+    (n,) = COUNT.unpack_from(body, 1)
+    items = []
+    offset = 5
+    for _ in range(n):
+        (slot,) = COUNT.unpack_from(body, offset)
+        offset += 4
+        game = games[slot]
+        if "discrete" in game.action:
+            (action,) = DISCRETE.unpack_from(body, offset)
+            offset += 4
+        else:
+            dim = len(game.action["low"])
+            action = np.frombuffer(body, dtype="<f4", count=dim, offset=offset)
+            offset += 4 * dim
+        items.append((game, action))
+    for game, action in items:
+        try:
+            frame, reward, terminated, truncated, lives, episode = game.step(action)
+        except WorkerError as err:
+            _reply(fd_out, ERROR, [str(err).encode()])
+            continue
+        except Exception:  # noqa: BLE001 - everything goes back to Rust
+            _reply(fd_out, ERROR, [traceback.format_exc().encode()])
+            continue
+        ep_return, ep_length = episode if episode is not None else (0.0, 0)
+        record = STEP_REPLY.pack(
+            reward, bool(terminated), bool(truncated), lives, episode is not None, ep_return, ep_length
+        )
+        _reply(fd_out, OK, [record, np.ascontiguousarray(frame).data.cast("B")])
+
+
 def serve(fd_in, fd_out):
     games = []
     while True:
@@ -436,35 +473,7 @@ def serve(fd_in, fd_out):
                     parts.append(np.ascontiguousarray(frame).data.cast("B"))
                 _reply(fd_out, OK, parts)
             elif op == OP_STEP:
-                (n,) = COUNT.unpack_from(body, 1)
-                parts = []
-                offset = 5
-                for _ in range(n):
-                    (slot,) = COUNT.unpack_from(body, offset)
-                    offset += 4
-                    game = games[slot]
-                    if "discrete" in game.action:
-                        (action,) = DISCRETE.unpack_from(body, offset)
-                        offset += 4
-                    else:
-                        dim = len(game.action["low"])
-                        action = np.frombuffer(body, dtype="<f4", count=dim, offset=offset)
-                        offset += 4 * dim
-                    frame, reward, terminated, truncated, lives, episode = game.step(action)
-                    ep_return, ep_length = episode if episode is not None else (0.0, 0)
-                    parts.append(
-                        STEP_REPLY.pack(
-                            reward,
-                            bool(terminated),
-                            bool(truncated),
-                            lives,
-                            episode is not None,
-                            ep_return,
-                            ep_length,
-                        )
-                    )
-                    parts.append(np.ascontiguousarray(frame).data.cast("B"))
-                _reply(fd_out, OK, parts)
+                _step_all(fd_out, games, body)
             elif op == OP_CLOSE:
                 _reply(fd_out, OK, [])
                 return

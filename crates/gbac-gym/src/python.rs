@@ -182,8 +182,15 @@ impl Python {
     /// # Errors
     /// [`EnvError::Backend`] when the cache directory cannot be written.
     pub fn worker_script() -> Result<PathBuf, EnvError> {
+        // Named by content, so that different gbac builds on one machine never overwrite
+        // each other's script while their workers start.
+        let mut hasher = std::hash::DefaultHasher::new();
+        std::hash::Hash::hash(WORKER_SCRIPT, &mut hasher);
         let dir = cache_root()?.join("worker");
-        let path = dir.join("gbac_worker.py");
+        let path = dir.join(format!(
+            "gbac_worker-{:016x}.py",
+            std::hash::Hasher::finish(&hasher)
+        ));
         if fs::read_to_string(&path).is_ok_and(|s| s == WORKER_SCRIPT) {
             return Ok(path);
         }
@@ -487,7 +494,10 @@ fn remove_stale(root: &Path) -> Result<(), EnvError> {
 }
 
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), EnvError> {
-    let tmp = path.with_extension(format!("tmp-{}", std::process::id()));
+    // Unique per call: threads of one process may write the same file at once.
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp = path.with_extension(format!("tmp-{}-{n}", std::process::id()));
     let mut file = File::create(&tmp).map_err(|e| io_error("create", &tmp, e))?;
     file.write_all(bytes)
         .and_then(|()| file.sync_all())

@@ -16,7 +16,7 @@ use serde::Deserialize;
 
 use crate::python::{Python, last_lines};
 
-const PROTOCOL: u32 = 1;
+const PROTOCOL: u32 = 2;
 const OP_HELLO: u8 = 0;
 const OP_MAKE: u8 = 1;
 const OP_RESET: u8 = 2;
@@ -342,39 +342,42 @@ impl Worker {
         })
     }
 
-    /// Reads the reply to [`Worker::send_steps`], keeping each slot's result as pending.
+    /// Reads the replies to [`Worker::send_steps`] (one per slot, in order), keeping each
+    /// slot's result as pending. A game that raised does not stop the others' replies from
+    /// being read; the first error is returned after all of them.
     pub fn recv_steps(&mut self, items: &[(u32, Action<'_>)]) -> Result<(), EnvError> {
         let timeout = self.timeout;
-        self.recv(timeout)?;
-        let mut offset = 0;
+        let mut first_error = None;
         for &(slot, action) in items {
+            if let Err(e) = self.recv(timeout) {
+                if self.broken.is_some() {
+                    return Err(e);
+                }
+                first_error.get_or_insert(e);
+                continue;
+            }
             let shape = self.slots[slot as usize];
-            let record = self.parse_step(offset, shape)?;
+            if self.reply.len() != STEP_RECORD + shape.spec.len() {
+                return Err(self.fail(format!(
+                    "sent a step of {} bytes, {} expected",
+                    self.reply.len(),
+                    STEP_RECORD + shape.spec.len()
+                )));
+            }
+            let record = self.parse_step(0, shape)?;
             let mut frame = self
                 .spare_frames
                 .pop()
                 .filter(|f| f.len() == shape.spec.len())
                 .unwrap_or_else(|| vec![0; shape.spec.len()]);
-            let start = offset + STEP_RECORD;
-            copy_frame(
-                shape,
-                &self.reply[start..start + shape.spec.len()],
-                &mut frame,
-            );
-            offset = start + shape.spec.len();
+            copy_frame(shape, &self.reply[STEP_RECORD..], &mut frame);
             self.pending[slot as usize] = Some(Pending {
                 action: SentAction::of(action),
                 record,
                 frame,
             });
         }
-        if offset != self.reply.len() {
-            return Err(self.fail(format!(
-                "sent {} bytes of steps, {offset} expected",
-                self.reply.len()
-            )));
-        }
-        Ok(())
+        first_error.map_or(Ok(()), Err)
     }
 
     /// Steps one slot now, writing its frame into `frame`.

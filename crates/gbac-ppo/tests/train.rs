@@ -185,13 +185,14 @@ fn straight_vs_resumed_with<A: gbac_networks::Agent + Clone>(
     cfg: TrainConfig,
     make: impl Fn() -> A,
 ) {
-    let mut straight = Trainer::new(make(), envs(8), cfg.clone())
+    let n = cfg.num_envs;
+    let mut straight = Trainer::new(make(), envs(n), cfg.clone())
         .unwrap()
         .with_progress(ProgressMode::Silent);
     straight.train().unwrap();
 
     let dir = tempfile::tempdir().unwrap();
-    let mut first = Trainer::new(make(), envs(8), cfg)
+    let mut first = Trainer::new(make(), envs(n), cfg)
         .unwrap()
         .with_progress(ProgressMode::Silent)
         .with_run_dir(dir.path())
@@ -202,7 +203,10 @@ fn straight_vs_resumed_with<A: gbac_networks::Agent + Clone>(
         .unwrap()
         .meta;
     assert_eq!(meta.obs_norm.is_some(), meta.config.normalize_observations);
-    let mut second = Trainer::resume(dir.path(), make(), envs(8))
+    if let Some(stats) = &meta.obs_norm {
+        assert!(stats.count() > 100.0, "the statistics are saved");
+    }
+    let mut second = Trainer::resume(dir.path(), make(), envs(n))
         .unwrap()
         .with_progress(ProgressMode::Silent);
     second.train().unwrap();
@@ -253,45 +257,13 @@ fn cut_sequences_and_normalised_observations_train_and_resume_exactly() {
         ..config(0)
     };
     assert_eq!((cfg.chunks_per_env(), cfg.sequence_length()), (2, 16));
-    let envs2 = || envs(2);
-    let mut t = Trainer::new(small_ppo_lstm(&device), envs2(), cfg.clone())
+    let mut t = Trainer::new(small_ppo_lstm(&device), envs(2), cfg.clone())
         .unwrap()
         .with_progress(ProgressMode::Silent);
     t.train().unwrap();
     let m = t.last_metrics().unwrap();
     assert!(m.value_loss.is_finite() && m.action_approx_kl.is_finite());
-    // 2 envs per trainer, as configured.
-    let make = || small_ppo_lstm(&device);
-    let mut straight = Trainer::new(make(), envs2(), cfg.clone())
-        .unwrap()
-        .with_progress(ProgressMode::Silent);
-    straight.train().unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let mut first = Trainer::new(make(), envs2(), cfg)
-        .unwrap()
-        .with_progress(ProgressMode::Silent)
-        .with_run_dir(dir.path())
-        .unwrap();
-    first.train_until(2).unwrap();
-    drop(first);
-    let meta = gbac_ppo::Checkpoint::load(&dir.path().join("latest.ckpt"))
-        .unwrap()
-        .meta;
-    assert!(
-        meta.obs_norm.as_ref().is_some_and(|s| s.count() > 100.0),
-        "statistics saved"
-    );
-    let mut second = Trainer::resume(dir.path(), make(), envs2())
-        .unwrap()
-        .with_progress(ProgressMode::Silent);
-    second.train().unwrap();
-    let (a, b) = (params(straight.model()), params(second.model()));
-    let worst = a
-        .iter()
-        .zip(&b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0f32, f32::max);
-    assert!(worst <= 1e-6, "resumed parameters differ by up to {worst}");
+    straight_vs_resumed_with(cfg, || small_ppo_lstm(&device));
 }
 
 /// A NaN reward in update 2: the run stops with an error naming update 2, and update 1's

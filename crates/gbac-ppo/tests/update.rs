@@ -201,8 +201,27 @@ fn the_minibatch_mean_location_ratio_is_an_option() {
     assert!(per_minibatch.loc_clipfrac <= 1.0 && per_sample.loc_clipfrac <= 1.0);
 }
 
+/// Worst gaps between a minibatch's replayed log-probs and values and its stored ones.
+fn replay_gaps(model: &Gbac, r: &Rollout, seqs: &[usize]) -> (f32, f32) {
+    let mb = r.minibatch(seqs);
+    let eval = model.valid().evaluate(&mb.batch()).unwrap();
+    let host = |t: burn::tensor::Tensor<1>| t.to_data().try_to_vec::<f32>().unwrap();
+    let worst = |a: Vec<f32>, b: &[f32]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    };
+    (
+        worst(host(eval.action_log_probs), &mb.log_probs),
+        worst(host(eval.values), &mb.values),
+    )
+}
+
 /// A rollout cut into sequences (CarRacing's one env): each sequence replays from the state
-/// stored at its start, giving back the rollout's log-probs; from a zero state it would not.
+/// stored at its start, giving back the rollout's log-probs and values; replayed from the
+/// wrong state it gives other values (the actor's small initial weights hide it in the
+/// log-probs).
 #[test]
 fn chunked_sequences_replay_from_their_own_start_state() {
     let device = Device::flex();
@@ -212,61 +231,13 @@ fn chunked_sequences_replay_from_their_own_start_state() {
         (r.num_sequences(), r.sequence_length(), r.chunk_states.len()),
         (8, 4, 3)
     );
-    let valid = model.valid();
-    for seq in [0, 3, 5, 6, 7] {
-        let mb = r.minibatch(&[seq]);
-        let eval = valid.evaluate(&mb.batch()).unwrap();
-        let got: Vec<f32> = eval.action_log_probs.to_data().try_to_vec::<f32>().unwrap();
-        for (g, want) in got.iter().zip(&mb.log_probs) {
-            assert!((g - want).abs() < 2e-5, "sequence {seq}: {g} vs {want}");
-        }
+    // Single sequences, and two from different chunks in one minibatch.
+    for seqs in [&[0][..], &[3], &[4], &[5], &[7], &[6, 1]] {
+        let (lp, v) = replay_gaps(&model, &r, seqs);
+        assert!(lp < 2e-5 && v < 2e-5, "sequences {seqs:?}: gaps {lp}, {v}");
     }
-    // Two sequences from different chunks in one minibatch.
-    let mb = r.minibatch(&[6, 1]);
-    let got: Vec<f32> = valid
-        .evaluate(&mb.batch())
-        .unwrap()
-        .action_log_probs
-        .to_data()
-        .try_to_vec::<f32>()
-        .unwrap();
-    assert!(
-        got.iter()
-            .zip(&mb.log_probs)
-            .all(|(g, w)| (g - w).abs() < 2e-5)
-    );
-    // Values too; and the stored state matters: replaying chunk 2 from the initial state
-    // gives other values (the actor's small initial weights hide it in the log-probs).
-    let mb = r.minibatch(&[4]);
-    let values: Vec<f32> = valid
-        .evaluate(&mb.batch())
-        .unwrap()
-        .values
-        .to_data()
-        .try_to_vec::<f32>()
-        .unwrap();
-    assert!(
-        values
-            .iter()
-            .zip(&mb.values)
-            .all(|(g, w)| (g - w).abs() < 2e-5)
-    );
     let mut wrong = r.clone();
     wrong.chunk_states[1] = r.initial_state.clone();
-    let mb = wrong.minibatch(&[4]);
-    let values: Vec<f32> = valid
-        .evaluate(&mb.batch())
-        .unwrap()
-        .values
-        .to_data()
-        .try_to_vec::<f32>()
-        .unwrap();
-    assert!(
-        values
-            .iter()
-            .zip(&mb.values)
-            .any(|(g, w)| (g - w).abs() > 1e-4),
-        "{values:?} {:?}",
-        mb.values
-    );
+    let (_, v) = replay_gaps(&model, &wrong, &[4]);
+    assert!(v > 1e-4, "the stored state matters: gap {v}");
 }
