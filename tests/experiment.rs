@@ -190,6 +190,15 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
             b"GIF89a"
         );
     }
+    // A finished run is not overwritten by a new one; resuming it uses its own settings.
+    let run_dir = root.join("catch-gbac-2p12-s3");
+    let exp = Experiment::load(&run_dir).unwrap();
+    let err = exp.train(&run_dir, false).unwrap_err().to_string();
+    assert!(err.contains("already holds a run"), "{err}");
+    let mut other = exp.clone();
+    other.glimpse = 8;
+    let err = other.train(&run_dir, true).unwrap_err().to_string();
+    assert!(err.contains("holds a run with other settings"), "{err}");
     let report = std::fs::read_to_string(root.join("report").join("report.md")).unwrap();
     assert!(report.contains("| gbac | 2p x 12 | 288 |"), "{report}");
     assert!(

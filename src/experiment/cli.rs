@@ -102,7 +102,7 @@ pub struct RunArgs {
     /// The run directory (default: runs/<game>-<algo>-<glimpse>-s<seed>).
     #[arg(long)]
     pub run_dir: Option<PathBuf>,
-    /// Continue the run in --run-dir.
+    /// Continue the run in --run-dir (with the settings it was started with).
     #[arg(long)]
     pub resume: bool,
     /// Test episodes of the best checkpoint after training.
@@ -322,7 +322,25 @@ fn summary(exp: &Experiment) -> Result<()> {
     Ok(())
 }
 
+/// Trains and tests; a resumed run takes its settings from its own `experiment.json`.
 fn train_and_test(exp: &Experiment, dir: &Path, resume: bool) -> Result<()> {
+    let saved;
+    let exp = if resume {
+        saved = Experiment::load(dir)?;
+        if saved.game != exp.game {
+            return Err(format!(
+                "{} holds a {} run: resume it with the {} example",
+                dir.display(),
+                saved.game.name(),
+                saved.game.name()
+            )
+            .into());
+        }
+        println!("resuming {} with its saved settings", saved.run_name());
+        &saved
+    } else {
+        exp
+    };
     let summary = exp.train(dir, resume)?;
     println!("\n{summary:?}");
     if summary.interrupted {

@@ -38,7 +38,7 @@ use gbac_glimpse::{FrameShape, Retina, RetinaConfig};
 use gbac_gym::{Backend, GymConfig};
 use gbac_networks::cnn::ConvLayer;
 use gbac_networks::{ActionSpec, Agent, GbacConfig, PpoConfig, PpoLstmConfig, PpoRandomConfig};
-use gbac_ppo::{ProgressMode, TrainConfig, TrainSummary, Trainer};
+use gbac_ppo::{ProgressMode, RunDir, TrainConfig, TrainSummary, Trainer};
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
@@ -449,25 +449,37 @@ impl Experiment {
     /// Trains into `dir` (resuming the run there if `resume`), with progress on stdout and
     /// Ctrl-C stopping at the next update with a checkpoint.
     ///
+    /// A new run refuses a directory that already holds one (nothing is overwritten); a
+    /// resumed run must be the one its `experiment.json` describes (load it with
+    /// [`Experiment::load`]).
+    ///
     /// # Errors
-    /// Bad settings, environment failures, a diverging loss (the run stops with its last
-    /// good checkpoint kept).
+    /// Bad settings, an occupied or mismatched run directory, environment failures, a
+    /// diverging loss (the run stops with its last good checkpoint kept).
     pub fn train(&self, dir: &Path, resume: bool) -> Result<TrainSummary> {
         self.validate()?;
         if resume {
             let saved = Experiment::load(dir)?;
-            if saved.game != self.game || saved.algo != self.algo {
+            if saved != *self {
                 return Err(format!(
-                    "{} holds a {} {} run, not {} {}: resume it with its own example and algo",
+                    "{} holds a run with other settings ({}); resume it as saved: \
+                     `--run-dir {} --resume` uses its experiment.json",
                     dir.display(),
-                    saved.game.name(),
-                    saved.algo.name(),
-                    self.game.name(),
-                    self.algo.name()
+                    saved.summary_line(),
+                    dir.display()
                 )
                 .into());
             }
         } else {
+            if dir.join(EXPERIMENT_FILE).is_file() || RunDir::new(dir).latest().is_file() {
+                return Err(format!(
+                    "{} already holds a run: continue it with --run-dir {} --resume, or \
+                     choose another --run-dir",
+                    dir.display(),
+                    dir.display()
+                )
+                .into());
+            }
             self.save(dir)?;
         }
         struct Train<'a> {
