@@ -25,8 +25,8 @@ import sys
 import time
 import traceback
 
-PROTOCOL = 2
-OP_HELLO, OP_MAKE, OP_RESET, OP_STEP, OP_CLOSE = 0, 1, 2, 3, 4
+PROTOCOL = 3
+OP_HELLO, OP_MAKE, OP_RESET, OP_STEP, OP_CLOSE, OP_SAVE, OP_LOAD = 0, 1, 2, 3, 4, 5, 6
 OK, ERROR = 0, 1
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
@@ -110,7 +110,14 @@ class Game:
             "shape": list(self.shape),
             "action": self.action,
             "meanings": self.meanings,
+            "savable": type(self).save is not Game.save,
         }
+
+    def save(self):
+        raise WorkerError(f"{type(self).__name__} games cannot be saved")
+
+    def load(self, state):
+        raise WorkerError(f"{type(self).__name__} games cannot be restored")
 
 
 class GymnasiumAtari(Game):
@@ -164,6 +171,29 @@ class GymnasiumAtari(Game):
                     lives = int(info["lives"])
         self.episode = None
         return obs, lives
+
+    def save(self):
+        """The emulator (with its RNG), the no-op generator and the episode counters."""
+        import pickle
+
+        unwrapped = self.env.unwrapped
+        return pickle.dumps(
+            {
+                "ale": unwrapped.clone_state(include_rng=True),
+                "np_random": unwrapped.np_random.bit_generator.state,
+                "episode": (self.episode_return, self.episode_length),
+            }
+        )
+
+    def load(self, state):
+        import pickle
+
+        saved = pickle.loads(state)
+        unwrapped = self.env.unwrapped
+        unwrapped.restore_state(saved["ale"])
+        unwrapped.np_random.bit_generator.state = saved["np_random"]
+        self.episode_return, self.episode_length = saved["episode"]
+        self.episode = None
 
     def step(self, action):
         self.episode = None
@@ -474,6 +504,13 @@ def serve(fd_in, fd_out):
                 _reply(fd_out, OK, parts)
             elif op == OP_STEP:
                 _step_all(fd_out, games, body)
+            elif op == OP_SAVE:
+                (slot,) = COUNT.unpack_from(body, 1)
+                _reply(fd_out, OK, [games[slot].save()])
+            elif op == OP_LOAD:
+                (slot,) = COUNT.unpack_from(body, 1)
+                games[slot].load(bytes(body[5:]))
+                _reply(fd_out, OK, [])
             elif op == OP_CLOSE:
                 _reply(fd_out, OK, [])
                 return

@@ -25,6 +25,7 @@ pub struct RemoteEnv {
     frame: Vec<u8>,
     lives: Option<u32>,
     is_reset: bool,
+    savable: bool,
 }
 
 impl std::fmt::Debug for RemoteEnv {
@@ -49,6 +50,7 @@ impl RemoteEnv {
             frame: vec![0; obs.len()],
             lives: None,
             is_reset: false,
+            savable: spec.savable,
         })
     }
 
@@ -145,5 +147,38 @@ impl Env for RemoteEnv {
 
     fn action_meanings(&self) -> Vec<String> {
         self.meanings.clone()
+    }
+
+    /// gymnasium's Atari games: the emulator with its RNG, the no-op generator and the
+    /// episode counters (ALE's `cloneState`); `None` for the others (Box2D, envpool).
+    fn save_state(&self) -> Option<Vec<u8>> {
+        if !self.savable {
+            return None;
+        }
+        let python = self.lock().save(self.slot).ok()?;
+        let mut state = Vec::with_capacity(python.len() + 9);
+        state.push(u8::from(self.is_reset));
+        state.extend_from_slice(&self.lives.map_or(-1, i64::from).to_le_bytes());
+        state.extend_from_slice(&python);
+        Some(state)
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        if !self.savable {
+            return Err(EnvError::State(
+                "this game's state cannot be restored".into(),
+            ));
+        }
+        if state.len() < 9 {
+            return Err(EnvError::State(format!(
+                "a bridged game's state has at least 9 bytes, got {}",
+                state.len()
+            )));
+        }
+        let lives = i64::from_le_bytes(state[1..9].try_into().expect("8 bytes"));
+        self.lock().load(self.slot, &state[9..])?;
+        self.is_reset = state[0] != 0;
+        self.lives = u32::try_from(lives).ok();
+        Ok(())
     }
 }

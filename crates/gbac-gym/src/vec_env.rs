@@ -175,4 +175,20 @@ impl VecEnv for GymVecEnv {
     fn observations(&self) -> &[u8] {
         self.inner.observations()
     }
+
+    /// Every game's state (gymnasium's Atari games can; CarRacing and envpool cannot, and
+    /// then this is `None`) with the Rust wrappers' and the current frames.
+    fn save_state(&self) -> Option<Vec<u8>> {
+        self.inner.save_state()
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
+        for worker in &self.workers {
+            lock(worker).clear_pending();
+        }
+        self.is_reset = false;
+        self.inner.load_state(state)?;
+        self.is_reset = true;
+        Ok(())
+    }
 }

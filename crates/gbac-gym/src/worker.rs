@@ -16,12 +16,14 @@ use serde::Deserialize;
 
 use crate::python::{Python, last_lines};
 
-const PROTOCOL: u32 = 2;
+const PROTOCOL: u32 = 3;
 const OP_HELLO: u8 = 0;
 const OP_MAKE: u8 = 1;
 const OP_RESET: u8 = 2;
 const OP_STEP: u8 = 3;
 const OP_CLOSE: u8 = 4;
+const OP_SAVE: u8 = 5;
+const OP_LOAD: u8 = 6;
 const STATUS_OK: u8 = 0;
 
 /// Bytes of a step record before its frame: `<dBBiBdQ`.
@@ -53,6 +55,9 @@ pub(crate) struct GameSpec {
     pub shape: Vec<usize>,
     pub action: ActionJson,
     pub meanings: Vec<String>,
+    /// Whether the game's state can be saved (gymnasium's Atari games).
+    #[serde(default)]
+    pub savable: bool,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -398,6 +403,25 @@ impl Worker {
         let record = self.parse_step(0, shape)?;
         copy_frame(shape, &self.reply[STEP_RECORD..], frame);
         Ok(record)
+    }
+
+    /// The Python side of a game's state, as opaque bytes.
+    pub fn save(&mut self, slot: u32) -> Result<Vec<u8>, EnvError> {
+        self.send(OP_SAVE, |buf| buf.extend_from_slice(&slot.to_le_bytes()))?;
+        let timeout = self.timeout;
+        self.recv(timeout)?;
+        Ok(self.reply.clone())
+    }
+
+    /// Restores a state taken by [`Worker::save`] into `slot`.
+    pub fn load(&mut self, slot: u32, state: &[u8]) -> Result<(), EnvError> {
+        self.pending[slot as usize] = None;
+        self.send(OP_LOAD, |buf| {
+            buf.extend_from_slice(&slot.to_le_bytes());
+            buf.extend_from_slice(state);
+        })?;
+        let timeout = self.timeout;
+        self.recv(timeout)
     }
 
     /// Takes the step run ahead for `slot`, if any.
