@@ -65,6 +65,31 @@ fn flags_override_the_games_defaults() {
     assert_eq!(exp.run_name(), "space_invaders-ppo-lstm-84-s7");
     assert_eq!(exp.model_frame().to_string(), "1x84x84");
     assert!(Cli::try_parse_from(["pong", "--env-backend", "mujoco"]).is_err());
+    let quirky = parse(&[
+        "--no-anneal-lr",
+        "--quirk-minibatch-location-ratio",
+        "--quirk-location-reset",
+        "--quirk-detach-locator",
+        "--adam-eps",
+        "1e-8",
+        "--target-kl",
+        "0.02",
+    ])
+    .run
+    .experiment(Game::Pong);
+    assert!(!quirky.train.anneal_lr && quirky.detach_locator_input);
+    assert!(
+        quirky.train.quirks.minibatch_mean_location_ratio
+            && quirky.train.quirks.location_reset_each_rollout
+    );
+    assert_eq!(
+        (quirky.train.adam_eps, quirky.train.target_kl),
+        (1e-8, Some(0.02))
+    );
+    // Every setting survives the trip through the flags a sweep or a parallel seed writes.
+    let args = sweep::experiment_args(&quirky, Path::new("runs/q"));
+    let back = Cli::try_parse_from(std::iter::once("pong".to_owned()).chain(args)).unwrap();
+    assert_eq!(back.run.experiment(Game::Pong), quirky);
     assert!(matches!(
         parse(&["eval", "--run-dir", "x"]).command,
         Some(Command::Eval { .. })

@@ -156,6 +156,27 @@ pub struct RunArgs {
     /// Sigma of GBAC's truncated-normal location policy.
     #[arg(long)]
     pub location_sigma: Option<f64>,
+    /// Adam's epsilon.
+    #[arg(long)]
+    pub adam_eps: Option<f64>,
+    /// Keep both learning rates constant instead of annealing them to 0.
+    #[arg(long)]
+    pub no_anneal_lr: bool,
+    /// Do not normalise advantages per minibatch.
+    #[arg(long)]
+    pub no_norm_adv: bool,
+    /// Do not clip the value loss.
+    #[arg(long)]
+    pub no_clip_vloss: bool,
+    /// The paper code's quirk: one location ratio per minibatch, exp(mean(log-ratio)).
+    #[arg(long)]
+    pub quirk_minibatch_location_ratio: bool,
+    /// The paper code's quirk: restart every rollout's first glimpse at the centre.
+    #[arg(long)]
+    pub quirk_location_reset: bool,
+    /// The paper code's quirk: detach the location LSTM's output before the locator.
+    #[arg(long)]
+    pub quirk_detach_locator: bool,
 }
 
 fn parse_backend(s: &str) -> std::result::Result<Backend, String> {
@@ -197,6 +218,15 @@ impl RunArgs {
         if self.target_kl.is_some() {
             t.target_kl = self.target_kl;
         }
+        if let Some(eps) = self.adam_eps {
+            t.adam_eps = eps;
+        }
+        t.anneal_lr &= !self.no_anneal_lr;
+        t.norm_adv &= !self.no_norm_adv;
+        t.clip_vloss &= !self.no_clip_vloss;
+        t.quirks.minibatch_mean_location_ratio |= self.quirk_minibatch_location_ratio;
+        t.quirks.location_reset_each_rollout |= self.quirk_location_reset;
+        exp.detach_locator_input |= self.quirk_detach_locator;
         exp.resize = self.resize;
         exp
     }

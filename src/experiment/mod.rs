@@ -207,6 +207,9 @@ pub struct Experiment {
     pub resize: bool,
     /// GBAC's location sigma.
     pub location_sigma: f64,
+    /// The paper code's quirk: GBAC's locator reads a detached location-LSTM output.
+    #[serde(default)]
+    pub detach_locator_input: bool,
     /// Where the Python games run.
     pub backend: Backend,
     /// Test episodes of the best checkpoint.
@@ -229,6 +232,7 @@ impl Experiment {
             glimpse,
             resize: false,
             location_sigma: game.default_location_sigma(),
+            detach_locator_input: false,
             backend: Backend::Gymnasium,
             eval_episodes: 100,
             train: game.train_config(),
@@ -314,7 +318,8 @@ impl Experiment {
                     self.patches,
                     actions,
                 )
-                .with_location_sigma(self.location_sigma);
+                .with_location_sigma(self.location_sigma)
+                .with_detach_locator_input(self.detach_locator_input);
                 if catch {
                     config = config
                         .with_h_g(64)

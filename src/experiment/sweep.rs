@@ -105,8 +105,28 @@ pub fn experiment_args(exp: &Experiment, dir: &Path) -> Vec<String> {
         "--run-dir".into(),
         dir.display().to_string(),
     ];
-    if exp.resize {
-        args.push("--resize".into());
+    args.extend(["--adam-eps".into(), t.adam_eps.to_string()]);
+    if let Some(kl) = t.target_kl {
+        args.extend(["--target-kl".into(), kl.to_string()]);
+    }
+    for (on, flag) in [
+        (exp.resize, "--resize"),
+        (!t.anneal_lr, "--no-anneal-lr"),
+        (!t.norm_adv, "--no-norm-adv"),
+        (!t.clip_vloss, "--no-clip-vloss"),
+        (
+            t.quirks.minibatch_mean_location_ratio,
+            "--quirk-minibatch-location-ratio",
+        ),
+        (
+            t.quirks.location_reset_each_rollout,
+            "--quirk-location-reset",
+        ),
+        (exp.detach_locator_input, "--quirk-detach-locator"),
+    ] {
+        if on {
+            args.push(flag.into());
+        }
     }
     args
 }

@@ -323,7 +323,7 @@ impl GymConfig {
         for w in 0..workers {
             let (lo, hi) = block(n, workers, w);
             let label = format!("{} worker {w} (envs {lo}..{hi})", self.backend);
-            let mut worker = Worker::spawn(&python, label, self.timeout)?;
+            let mut worker = Worker::spawn(&python, label, lo, self.timeout)?;
             worker.hello()?;
             spawned.push(worker);
         }

@@ -161,6 +161,8 @@ pub(crate) struct Worker {
     pub pending: Vec<Option<Pending>>,
     spare_frames: Vec<Vec<u8>>,
     pid: u32,
+    /// The batch index of this worker's slot 0, for messages.
+    first_env: usize,
 }
 
 impl std::fmt::Debug for Worker {
@@ -187,7 +189,12 @@ enum ReadFail {
 
 impl Worker {
     /// Starts `python` on the worker script (without waiting for it: see [`Worker::hello`]).
-    pub fn spawn(python: &Python, label: String, timeout: Duration) -> Result<Self, EnvError> {
+    pub fn spawn(
+        python: &Python,
+        label: String,
+        first_env: usize,
+        timeout: Duration,
+    ) -> Result<Self, EnvError> {
         let script = Python::worker_script()?;
         let mut child = Command::new(python.executable())
             .arg(&script)
@@ -250,6 +257,7 @@ impl Worker {
             pending: Vec::new(),
             spare_frames: Vec::new(),
             pid,
+            first_env,
         })
     }
 
@@ -315,7 +323,8 @@ impl Worker {
             buf.extend_from_slice(&seed.unwrap_or(0).to_le_bytes());
         })?;
         let timeout = self.timeout;
-        self.recv(timeout)?;
+        self.recv(timeout)
+            .map_err(|e| self.while_doing(e, "resetting", slot))?;
         let shape = self.slots[slot as usize];
         let need = RESET_RECORD + shape.spec.len();
         if self.reply.len() != need {
@@ -356,7 +365,7 @@ impl Worker {
         for &(slot, action) in items {
             if let Err(e) = self.recv(timeout) {
                 if self.broken.is_some() {
-                    return Err(e);
+                    return Err(self.while_doing(e, "stepping", slot));
                 }
                 first_error.get_or_insert(e);
                 continue;
@@ -395,7 +404,8 @@ impl Worker {
         self.pending[slot as usize] = None;
         self.send_steps(&[(slot, action)])?;
         let timeout = self.timeout;
-        self.recv(timeout)?;
+        self.recv(timeout)
+            .map_err(|e| self.while_doing(e, "stepping", slot))?;
         let shape = self.slots[slot as usize];
         if self.reply.len() != STEP_RECORD + shape.spec.len() {
             return Err(self.fail(format!("sent a step of {} bytes", self.reply.len())));
@@ -422,6 +432,17 @@ impl Worker {
         })?;
         let timeout = self.timeout;
         self.recv(timeout)
+    }
+
+    /// `e` with the env the worker was busy with when it failed.
+    fn while_doing(&self, e: EnvError, what: &str, slot: u32) -> EnvError {
+        match e {
+            EnvError::Backend(msg) => EnvError::Backend(format!(
+                "while {what} env {}: {msg}",
+                self.first_env + slot as usize
+            )),
+            other => other,
+        }
     }
 
     /// Takes the step run ahead for `slot`, if any.

@@ -74,6 +74,10 @@ fn a_dead_worker_is_reported_with_its_envs_and_last_stderr() {
     signal(envs.worker_pids()[1], "-KILL");
     let err = message(envs.step(&Actions::Discrete(vec![0; 4])));
     assert!(err.contains("worker 1 (envs 2..4)"), "{err}");
+    assert!(
+        err.contains("while stepping env 2"),
+        "the env it was stepping: {err}"
+    );
     assert!(err.contains("died"), "{err}");
     assert!(err.contains("signal: 9"), "{err}");
     assert!(
