@@ -3,7 +3,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use gbac_envs::wrappers::ObservationNormalizer;
+use gbac_envs::wrappers::{ObservationNormalizer, RunningMeanStd};
 use gbac_networks::{ActMode, Agent, Frames};
 use gbac_ppo::{Checkpoint, RunDir, load_model_bytes};
 use rand::SeedableRng;
@@ -91,8 +91,10 @@ pub(super) fn evaluate(exp: &Experiment, dir: &Path) -> Result<Results> {
         .into());
     };
     let checkpoint = Checkpoint::load(&path)?;
+    let meta = checkpoint.meta;
     struct Eval<'a> {
-        checkpoint: &'a Checkpoint,
+        model: Vec<u8>,
+        obs_norm: Option<RunningMeanStd>,
         dir: &'a Path,
     }
     impl ModelTask for Eval<'_> {
@@ -103,7 +105,7 @@ pub(super) fn evaluate(exp: &Experiment, dir: &Path) -> Result<Results> {
             exp: &Experiment,
         ) -> Result<Self::Output> {
             let parameters = model.summary().total();
-            let model = load_model_bytes(model, self.checkpoint.model.clone())
+            let model = load_model_bytes(model, self.model)
                 .map_err(|e| {
                     format!(
                         "{}: the checkpoint does not fit this model: {e}",
@@ -111,11 +113,8 @@ pub(super) fn evaluate(exp: &Experiment, dir: &Path) -> Result<Results> {
                     )
                 })?
                 .valid();
-            let norm = match (
-                &self.checkpoint.meta.obs_norm,
-                exp.train.normalize_observations,
-            ) {
-                (Some(stats), true) => Some(ObservationNormalizer::from_stats(stats.clone())),
+            let norm = match (self.obs_norm, exp.train.normalize_observations) {
+                (Some(stats), true) => Some(ObservationNormalizer::from_stats(stats)),
                 (None, true) => {
                     return Err(format!(
                         "{}: the run normalises observations but its checkpoint has no statistics",
@@ -130,11 +129,18 @@ pub(super) fn evaluate(exp: &Experiment, dir: &Path) -> Result<Results> {
         }
     }
     let (returns, recording, parameters) = exp.with_model(Eval {
-        checkpoint: &checkpoint,
+        model: checkpoint.model,
+        obs_norm: meta.obs_norm.clone(),
         dir,
     })?;
     let (test_mean, test_std) = mean_std(&returns);
-    let meta = &checkpoint.meta;
+    // The run's totals are the latest checkpoint's (the best one may be older).
+    let (steps, wall_time_s) = match name {
+        "latest.ckpt" => (meta.global_step, meta.elapsed_s),
+        _ => Checkpoint::load_meta(&run.latest()).map_or((meta.global_step, meta.elapsed_s), |m| {
+            (m.global_step, m.elapsed_s)
+        }),
+    };
     let results = Results {
         game: exp.game.name().into(),
         env_id: exp.game.env_id().into(),
@@ -147,28 +153,15 @@ pub(super) fn evaluate(exp: &Experiment, dir: &Path) -> Result<Results> {
         test_std,
         test_episodes: returns.len(),
         checkpoint: name.into(),
-        steps: latest_steps(&run).unwrap_or(meta.global_step),
-        wall_time_s: latest_elapsed(&run).unwrap_or(meta.elapsed_s),
-        steps_per_s: latest_steps(&run).unwrap_or(meta.global_step) as f64
-            / latest_elapsed(&run).unwrap_or(meta.elapsed_s).max(1e-9),
+        steps,
+        wall_time_s,
+        steps_per_s: steps as f64 / wall_time_s.max(1e-9),
         parameters,
         pixels_per_step: exp.pixels_per_step(),
     };
     std::fs::write(dir.join(RESULTS_FILE), serde_json::to_vec_pretty(&results)?)?;
     report::run_images(exp, dir, &recording)?;
     Ok(results)
-}
-
-fn latest_meta(run: &RunDir) -> Option<gbac_ppo::CheckpointMeta> {
-    Checkpoint::load(&run.latest()).ok().map(|c| c.meta)
-}
-
-fn latest_steps(run: &RunDir) -> Option<u64> {
-    latest_meta(run).map(|m| m.global_step)
-}
-
-fn latest_elapsed(run: &RunDir) -> Option<f64> {
-    latest_meta(run).map(|m| m.elapsed_s)
 }
 
 /// Longest test episode recorded for the heatmap and the GIF.

@@ -130,41 +130,17 @@ impl Checkpoint {
 
     /// Read a checkpoint written by [`save`](Self::save).
     pub fn load(path: &Path) -> Result<Self, PpoError> {
-        let mut data = Vec::new();
-        File::open(path)
-            .and_then(|mut f| f.read_to_end(&mut data))
-            .map_err(PpoError::io(path))?;
-        if data.len() < 12 || &data[..8] != MAGIC {
-            return Err(err(path, "not a gbac checkpoint (bad magic)"));
-        }
-        let version = u32::from_le_bytes(data[8..12].try_into().expect("4 bytes"));
-        if version != VERSION {
-            return Err(err(
-                path,
-                format!("format version {version}, this gbac reads {VERSION}"),
-            ));
-        }
-        let mut at = 12;
-        let mut parts = Vec::new();
+        let mut file = open_checked(path)?;
+        let mut parts = Vec::with_capacity(PARTS);
         for _ in 0..PARTS {
-            let len = data
-                .get(at..at + 8)
-                .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")) as usize)
-                .ok_or_else(|| err(path, "truncated"))?;
-            at += 8;
-            let part = data
-                .get(at..at + len)
-                .ok_or_else(|| err(path, "truncated"))?;
-            parts.push(part.to_vec());
-            at += len;
+            parts.push(read_part(&mut file, path)?);
         }
         let rollout_state = parts.pop().expect("all parts");
         let env_state = parts.pop().expect("all parts");
-        let optim_location = parts.pop().expect("4 parts");
-        let optim_main = parts.pop().expect("4 parts");
-        let model = parts.pop().expect("4 parts");
-        let meta: CheckpointMeta = serde_json::from_slice(&parts.pop().expect("4 parts"))
-            .map_err(|e| err(path, format!("metadata: {e}")))?;
+        let optim_location = parts.pop().expect("all parts");
+        let optim_main = parts.pop().expect("all parts");
+        let model = parts.pop().expect("all parts");
+        let meta = parse_meta(&parts.pop().expect("all parts"), path)?;
         Ok(Self {
             meta,
             model,
@@ -174,4 +150,48 @@ impl Checkpoint {
             rollout_state,
         })
     }
+
+    /// Read only the counters and config of a checkpoint (its first part), without the
+    /// weights and optimiser states.
+    pub fn load_meta(path: &Path) -> Result<CheckpointMeta, PpoError> {
+        let mut file = open_checked(path)?;
+        parse_meta(&read_part(&mut file, path)?, path)
+    }
+}
+
+/// Opens a checkpoint and checks its magic and version.
+fn open_checked(path: &Path) -> Result<std::io::BufReader<File>, PpoError> {
+    let mut file = std::io::BufReader::new(File::open(path).map_err(PpoError::io(path))?);
+    let mut header = [0u8; 12];
+    if file.read_exact(&mut header).is_err() || &header[..8] != MAGIC {
+        return Err(err(path, "not a gbac checkpoint (bad magic)"));
+    }
+    let version = u32::from_le_bytes(header[8..12].try_into().expect("4 bytes"));
+    if version != VERSION {
+        return Err(err(
+            path,
+            format!("format version {version}, this gbac reads {VERSION}"),
+        ));
+    }
+    Ok(file)
+}
+
+/// Reads one length-prefixed part.
+fn read_part(file: &mut impl Read, path: &Path) -> Result<Vec<u8>, PpoError> {
+    let mut len = [0u8; 8];
+    file.read_exact(&mut len)
+        .map_err(|_| err(path, "truncated"))?;
+    let len = u64::from_le_bytes(len);
+    let mut part = Vec::new();
+    file.take(len)
+        .read_to_end(&mut part)
+        .map_err(PpoError::io(path))?;
+    if part.len() as u64 != len {
+        return Err(err(path, "truncated"));
+    }
+    Ok(part)
+}
+
+fn parse_meta(bytes: &[u8], path: &Path) -> Result<CheckpointMeta, PpoError> {
+    serde_json::from_slice(bytes).map_err(|e| err(path, format!("metadata: {e}")))
 }

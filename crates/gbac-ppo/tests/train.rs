@@ -303,6 +303,14 @@ fn a_nan_stops_the_run_and_keeps_the_last_good_checkpoint() {
         err.contains("update 2") && err.contains("not finite"),
         "{err}"
     );
-    let ckpt = gbac_ppo::Checkpoint::load(&dir.path().join("latest.ckpt")).unwrap();
+    let path = dir.path().join("latest.ckpt");
+    let ckpt = gbac_ppo::Checkpoint::load(&path).unwrap();
     assert_eq!(ckpt.meta.update, 1);
+    // The counters alone read the same, without the weights.
+    assert_eq!(gbac_ppo::Checkpoint::load_meta(&path).unwrap(), ckpt.meta);
+    // A checkpoint cut short is a clear error, not a short read.
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() - 10]).unwrap();
+    let err = gbac_ppo::Checkpoint::load(&path).err().unwrap().to_string();
+    assert!(err.contains("truncated"), "{err}");
 }
