@@ -21,10 +21,8 @@ use burn::tensor::{Device, Tensor, TensorData};
 use criterion::Criterion;
 use gbac::device::default_device;
 use gbac::networks::lstm::LstmState;
-use gbac::networks::{
-    ActMode, Actions, Agent, Evaluation, Frames, GbacConfig, PpoLstmConfig, RecurrentState,
-    SequenceBatch,
-};
+use gbac::networks::{ActMode, Agent, Evaluation, Frames, GbacConfig, PpoLstmConfig};
+use gbac::ppo::{Minibatch, Rollout};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 use support::timed;
@@ -33,30 +31,20 @@ const ROLLOUT_ENVS: usize = 8;
 const MB_ENVS: usize = 2;
 const MB_STEPS: usize = 128;
 
-/// A rollout's worth of stored data for one minibatch, recorded by the model itself.
-struct Recorded {
-    frames: Vec<u8>,
-    dones: Vec<bool>,
-    actions: Actions,
-    log_probs: Vec<f32>,
-    glimpse_locations: Vec<[f32; 2]>,
-    locations: Vec<[f32; 2]>,
-    location_log_probs: Vec<f32>,
-}
-
-fn record<A: Agent>(model: &A) -> Recorded {
+/// A rollout's worth of stored data for one minibatch of both envs, recorded by the model
+/// itself, as the trainer stores and gathers it.
+fn record<A: Agent>(model: &A) -> Minibatch {
     let shape = model.frame_shape();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
     let mut state = model.initial_state(MB_ENVS);
-    let mut r = Recorded {
-        frames: Vec::new(),
-        dones: Vec::new(),
-        actions: Actions::Discrete(Vec::new()),
-        log_probs: Vec::new(),
-        glimpse_locations: Vec::new(),
-        locations: Vec::new(),
-        location_log_probs: Vec::new(),
-    };
+    let mut r = Rollout::new(
+        MB_STEPS,
+        MB_ENVS,
+        shape.len(),
+        model.action_spec(),
+        state.clone(),
+        1,
+    );
     for t in 0..MB_STEPS {
         let frames: Vec<u8> = (0..MB_ENVS * shape.len())
             .map(|_| rng.random::<u8>() & 0x3f)
@@ -72,18 +60,10 @@ fn record<A: Agent>(model: &A) -> Recorded {
                 &mut rng,
             )
             .unwrap();
-        r.frames.extend_from_slice(&frames);
-        r.dones.extend_from_slice(&dones);
-        r.actions.append(&act.actions);
-        r.log_probs.extend(act.action_log_probs);
-        r.glimpse_locations
-            .extend(act.glimpse_locations.unwrap_or_default());
-        r.locations.extend(act.locations.unwrap_or_default());
-        r.location_log_probs
-            .extend(act.location_log_probs.unwrap_or_default());
+        r.push(Frames::U8(&frames), &dones, &act);
         state = act.state;
     }
-    r
+    r.minibatch(&[0, 1])
 }
 
 fn tensor1(values: &[f32], device: &Device) -> Tensor<1> {
@@ -92,7 +72,7 @@ fn tensor1(values: &[f32], device: &Device) -> Tensor<1> {
 
 /// The shape of PPO's loss (spec §5): clipped surrogates for both policies, a value loss and
 /// the action entropy bonus.
-fn ppo_like_loss(eval: Evaluation, r: &Recorded, device: &Device) -> Tensor<1> {
+fn ppo_like_loss(eval: Evaluation, r: &Minibatch, device: &Device) -> Tensor<1> {
     let n = r.log_probs.len();
     let advantages = tensor1(
         &(0..n)
@@ -114,19 +94,6 @@ fn ppo_like_loss(eval: Evaluation, r: &Recorded, device: &Device) -> Tensor<1> {
     let value_loss = eval.values.sub(returns).square().mean().mul_scalar(0.5);
     loss.add(value_loss.mul_scalar(0.5))
         .sub(eval.action_entropy.mean().mul_scalar(0.01))
-}
-
-fn batch<'a>(r: &'a Recorded, initial: &'a RecurrentState, glimpses: bool) -> SequenceBatch<'a> {
-    SequenceBatch {
-        frames: Frames::U8(&r.frames),
-        num_steps: MB_STEPS,
-        num_envs: MB_ENVS,
-        dones: &r.dones,
-        actions: (&r.actions).into(),
-        glimpse_locations: glimpses.then_some(r.glimpse_locations.as_slice()),
-        locations: glimpses.then_some(r.locations.as_slice()),
-        initial_state: initial,
-    }
 }
 
 fn bench_model<A: Agent + Clone>(c: &mut Criterion, name: &str, model: A) {
@@ -159,17 +126,13 @@ fn bench_model<A: Agent + Clone>(c: &mut Criterion, name: &str, model: A) {
     });
 
     let recorded = record(&valid);
-    let initial = model.initial_state(MB_ENVS);
-    let has_glimpses = valid.has_retina();
     let mut optimizer = AdamConfig::new().with_epsilon(1e-5).init();
     let mut trained = Some(model.clone());
     group.bench_function("train minibatch 2 x 128 (fwd + bwd + Adam)", |b| {
         b.iter_custom(|iters| {
             timed(&format!("{name} minibatch"), iters, || {
                 let m = trained.take().unwrap();
-                let eval = m
-                    .evaluate(&batch(&recorded, &initial, has_glimpses))
-                    .unwrap();
+                let eval = m.evaluate(&recorded.batch()).unwrap();
                 let grads = ppo_like_loss(eval, &recorded, &device).backward();
                 let grads = GradientsParams::from_grads(grads, &m);
                 trained = Some(optimizer.step(2.5e-4, m, grads));
@@ -179,9 +142,7 @@ fn bench_model<A: Agent + Clone>(c: &mut Criterion, name: &str, model: A) {
     group.bench_function("train minibatch, fwd + bwd only", |b| {
         b.iter_custom(|iters| {
             timed(&format!("{name} fwd+bwd"), iters, || {
-                let eval = model
-                    .evaluate(&batch(&recorded, &initial, has_glimpses))
-                    .unwrap();
+                let eval = model.evaluate(&recorded.batch()).unwrap();
                 black_box(ppo_like_loss(eval, &recorded, &device).backward());
             })
         })

@@ -1,6 +1,6 @@
 //! Rollout storage: what one rollout of `N` envs x `T` steps records, time-major `[T, N]`.
 
-use gbac_networks::{Actions, ActionsRef, Frames, RecurrentState, SequenceBatch};
+use gbac_networks::{Act, ActionSpec, Actions, ActionsRef, Frames, RecurrentState, SequenceBatch};
 
 /// One rollout's data. Frames stay `u8` (a 210x160 gray frame is 33.6 kB, not 134 kB of
 /// f32), unless observations are normalised (`frames_f32` then holds them).
@@ -86,6 +86,68 @@ fn gather<T: Copy>(src: &[T], n: usize, per: usize, len: usize, seqs: &[(usize, 
 }
 
 impl Rollout {
+    /// An empty rollout of `num_envs x num_steps` steps of `frame_len`-value frames, starting
+    /// from `initial_state`, its envs' steps cut into `chunks` sequences for minibatches.
+    pub fn new(
+        num_steps: usize,
+        num_envs: usize,
+        frame_len: usize,
+        actions: ActionSpec,
+        initial_state: RecurrentState,
+        chunks: usize,
+    ) -> Self {
+        let samples = num_steps * num_envs;
+        Self {
+            num_steps,
+            num_envs,
+            frame_len,
+            frames: Vec::new(),
+            frames_f32: Vec::new(),
+            starts: Vec::with_capacity(samples),
+            actions: actions.no_actions(),
+            log_probs: Vec::with_capacity(samples),
+            values: Vec::with_capacity(samples),
+            rewards: Vec::with_capacity(samples),
+            glimpse_locations: Vec::new(),
+            locations: Vec::new(),
+            location_log_probs: Vec::new(),
+            initial_state,
+            chunks,
+            chunk_states: Vec::new(),
+            advantages: Vec::new(),
+            returns: Vec::new(),
+        }
+    }
+
+    /// Records one step of all envs: the frames as the model read them, their start flags
+    /// and what the model chose (rewards are added by the caller once the envs stepped).
+    pub fn push(&mut self, frames: Frames<'_>, starts: &[bool], act: &Act) {
+        let capacity = self.num_steps * self.num_envs * self.frame_len;
+        match frames {
+            Frames::U8(f) => {
+                self.frames
+                    .reserve(capacity.saturating_sub(self.frames.len()));
+                self.frames.extend_from_slice(f);
+            }
+            Frames::F32(f) => {
+                self.frames_f32
+                    .reserve(capacity.saturating_sub(self.frames_f32.len()));
+                self.frames_f32.extend_from_slice(f);
+            }
+        }
+        self.starts.extend_from_slice(starts);
+        self.actions.append(&act.actions);
+        self.log_probs.extend_from_slice(&act.action_log_probs);
+        self.values.extend_from_slice(&act.values);
+        if let Some(g) = &act.glimpse_locations {
+            self.glimpse_locations.extend_from_slice(g);
+        }
+        if let (Some(l), Some(lp)) = (&act.locations, &act.location_log_probs) {
+            self.locations.extend_from_slice(l);
+            self.location_log_probs.extend_from_slice(lp);
+        }
+    }
+
     /// Sequences in the rollout, `N * chunks`.
     pub fn num_sequences(&self) -> usize {
         self.num_envs * self.chunks.max(1)

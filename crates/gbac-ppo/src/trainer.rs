@@ -575,60 +575,24 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         if self.config.quirks.location_reset_each_rollout {
             self.state.location.iter_mut().for_each(|l| *l = [0.0, 0.0]);
         }
-        let mut r = Rollout {
-            num_steps: t_max,
-            num_envs: n,
-            frame_len: self.frame_len,
-            frames: Vec::with_capacity(if self.obs_norm.is_some() {
-                0
-            } else {
-                t_max * n * self.frame_len
-            }),
-            starts: Vec::with_capacity(t_max * n),
-            actions: valid.action_spec().no_actions(),
-            log_probs: Vec::new(),
-            values: Vec::new(),
-            rewards: Vec::new(),
-            glimpse_locations: Vec::new(),
-            locations: Vec::new(),
-            location_log_probs: Vec::new(),
-            initial_state: self.state.clone(),
-            chunks: self.config.chunks_per_env(),
-            chunk_states: Vec::new(),
-            frames_f32: Vec::new(),
-            advantages: Vec::new(),
-            returns: Vec::new(),
-        };
+        let mut r = Rollout::new(
+            t_max,
+            n,
+            self.frame_len,
+            valid.action_spec(),
+            self.state.clone(),
+            self.config.chunks_per_env(),
+        );
         let mut finished = Vec::new();
         let seq_len = self.config.sequence_length();
         for t in 0..t_max {
             if r.chunks > 1 && t > 0 && t % seq_len == 0 {
                 r.chunk_states.push(self.state.clone());
             }
-            if self.obs_norm.is_some() {
-                r.frames_f32.extend_from_slice(&self.obs_buf);
-            } else {
-                r.frames.extend_from_slice(self.envs.observations());
-            }
-            r.starts.extend_from_slice(&self.starts);
             let t0 = Instant::now();
-            let act = valid.act(
-                current(&self.obs_norm, &self.obs_buf, self.envs.observations()),
-                &self.starts,
-                &self.state,
-                ActMode::Sample,
-                rng,
-            )?;
-            r.actions.append(&act.actions);
-            r.log_probs.extend_from_slice(&act.action_log_probs);
-            r.values.extend_from_slice(&act.values);
-            if let Some(g) = &act.glimpse_locations {
-                r.glimpse_locations.extend_from_slice(g);
-            }
-            if let (Some(l), Some(lp)) = (&act.locations, &act.location_log_probs) {
-                r.locations.extend_from_slice(l);
-                r.location_log_probs.extend_from_slice(lp);
-            }
+            let frames = current(&self.obs_norm, &self.obs_buf, self.envs.observations());
+            let act = valid.act(frames, &self.starts, &self.state, ActMode::Sample, rng)?;
+            r.push(frames, &self.starts, &act);
             inference_s += t0.elapsed().as_secs_f64();
             let t1 = Instant::now();
             let step = self.envs.step(&act.actions)?;

@@ -35,26 +35,7 @@ fn rollout_in_chunks(model: &Gbac, envs: usize, steps: usize, chunks: usize) -> 
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
     let initial = valid.initial_state(envs);
     let mut state = initial.clone();
-    let mut r = Rollout {
-        num_steps: steps,
-        num_envs: envs,
-        frame_len,
-        frames: Vec::new(),
-        starts: Vec::new(),
-        actions: Actions::Discrete(Vec::new()),
-        log_probs: Vec::new(),
-        values: Vec::new(),
-        rewards: Vec::new(),
-        glimpse_locations: Vec::new(),
-        locations: Vec::new(),
-        location_log_probs: Vec::new(),
-        initial_state: initial,
-        chunks,
-        chunk_states: Vec::new(),
-        frames_f32: Vec::new(),
-        advantages: Vec::new(),
-        returns: Vec::new(),
-    };
+    let mut r = Rollout::new(steps, envs, frame_len, valid.action_spec(), initial, chunks);
     let mut loc_adv = Vec::new();
     let mut act_adv = Vec::new();
     for t in 0..steps {
@@ -81,7 +62,7 @@ fn rollout_in_chunks(model: &Gbac, envs: usize, steps: usize, chunks: usize) -> 
             )
             .unwrap();
         let mu = greedy.locations.unwrap();
-        let chosen = act.locations.clone().unwrap();
+        let chosen = act.locations.as_ref().unwrap();
         loc_adv.extend(
             chosen
                 .iter()
@@ -91,16 +72,7 @@ fn rollout_in_chunks(model: &Gbac, envs: usize, steps: usize, chunks: usize) -> 
         if let Actions::Discrete(a) = &act.actions {
             act_adv.extend(a.iter().map(|&x| if x == 2 { 1.0f32 } else { -1.0 }));
         }
-        r.frames.extend_from_slice(&frames);
-        r.starts.extend_from_slice(&starts);
-        r.actions.append(&act.actions);
-        r.log_probs.extend_from_slice(&act.action_log_probs);
-        r.values.extend_from_slice(&act.values);
-        r.glimpse_locations
-            .extend(act.glimpse_locations.clone().unwrap());
-        r.locations.extend(chosen);
-        r.location_log_probs
-            .extend(act.location_log_probs.clone().unwrap());
+        r.push(Frames::U8(&frames), &starts, &act);
         state = act.state;
     }
     r.rewards = vec![0.0; envs * steps];
