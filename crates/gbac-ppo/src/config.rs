@@ -11,7 +11,7 @@ use crate::PpoError;
 /// let config = gbac_ppo::TrainConfig::atari();
 /// assert_eq!((config.num_envs, config.num_steps), (8, 128));
 /// assert_eq!(config.batch_size(), 1024);
-/// assert_eq!(config.envs_per_minibatch(), 2);
+/// assert_eq!(config.sequences_per_minibatch(), 2); // 2 whole env sequences
 /// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -159,10 +159,6 @@ impl TrainConfig {
         self.num_envs * self.chunks_per_env() / self.num_minibatches.max(1)
     }
 
-    /// Envs per minibatch (whole-env minibatches; see [`TrainConfig::sequences_per_minibatch`]).
-    pub fn envs_per_minibatch(&self) -> usize {
-        self.num_envs / self.num_minibatches.max(1)
-    }
 
     /// Updates in the run.
     pub fn num_updates(&self) -> u64 {

@@ -164,7 +164,7 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
         .next()
         .expect("a model with parameters");
     let mut envs: Vec<usize> = (0..rollout.num_sequences()).collect();
-    let per = (rollout.num_sequences() / config.num_minibatches.max(1)).max(1);
+    let per = config.sequences_per_minibatch();
     let mut stats = UpdateStats::default();
     let mut count = 0.0;
     for epoch in 0..config.update_epochs {
