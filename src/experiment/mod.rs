@@ -145,20 +145,6 @@ impl Game {
             Self::Catch => ActionSpec::Discrete(3),
         }
     }
-
-    fn catch() -> CatchConfig {
-        CatchConfig {
-            height: 48,
-            width: 32,
-            ball_size: 2,
-            ball_speed: 2,
-            paddle_width: 6,
-            paddle_height: 2,
-            paddle_speed: 2,
-            num_balls: 5,
-            distractors: 0,
-        }
-    }
 }
 
 /// The model of an experiment.
@@ -377,7 +363,7 @@ impl Experiment {
             Game::Catch => {
                 let envs = (0..num_envs)
                     .map(|_| -> Result<Box<dyn Env>> {
-                        let env = EpisodeStatistics::new(Catch::new(Game::catch())?);
+                        let env = EpisodeStatistics::new(Catch::new(CatchConfig::small())?);
                         Ok(match stack {
                             Some(k) => Box::new(FrameStack::new(env, k)?),
                             None => Box::new(env),

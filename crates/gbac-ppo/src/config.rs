@@ -159,7 +159,6 @@ impl TrainConfig {
         self.num_envs * self.chunks_per_env() / self.num_minibatches.max(1)
     }
 
-
     /// Updates in the run.
     pub fn num_updates(&self) -> u64 {
         self.total_timesteps / self.batch_size().max(1) as u64

@@ -11,23 +11,9 @@ use gbac_ppo::{ProgressMode, TrainConfig, Trainer};
 
 /// 48x32 frames, 2x2 ball falling 2 rows a step, 6-wide paddle moving 2 columns, 5 balls:
 /// random play scores about -2.8, perfect play +5.
-fn catch() -> CatchConfig {
-    CatchConfig {
-        height: 48,
-        width: 32,
-        ball_size: 2,
-        ball_speed: 2,
-        paddle_width: 6,
-        paddle_height: 2,
-        paddle_speed: 2,
-        num_balls: 5,
-        distractors: 0,
-    }
-}
-
 fn envs() -> ThreadedVecEnv<EpisodeStatistics<Catch>> {
     let envs = (0..8)
-        .map(|_| EpisodeStatistics::new(Catch::new(catch()).unwrap()))
+        .map(|_| EpisodeStatistics::new(Catch::new(CatchConfig::small()).unwrap()))
         .collect();
     ThreadedVecEnv::new(envs).unwrap()
 }

@@ -62,6 +62,29 @@ impl Default for CatchConfig {
 }
 
 impl CatchConfig {
+    /// A small Catch where the glimpse matters: 48x32 frames, a 2x2 ball falling 2 rows a
+    /// step, a 6x2 paddle moving 2 columns a step, 5 balls (+1 a catch, -1 a miss; random
+    /// play about -2.8). A glimpse of 2 patches of 12 at the centre does not see the paddle.
+    /// The `catch` example and gbac's glimpse test train on it.
+    ///
+    /// ```
+    /// let c = gbac_envs::native::CatchConfig::small();
+    /// assert_eq!((c.height, c.width, c.num_balls), (48, 32, 5));
+    /// ```
+    pub fn small() -> Self {
+        Self {
+            height: 48,
+            width: 32,
+            ball_size: 2,
+            ball_speed: 2,
+            paddle_width: 6,
+            paddle_height: 2,
+            paddle_speed: 2,
+            num_balls: 5,
+            distractors: 0,
+        }
+    }
+
     /// Steps from a ball's appearance to its landing.
     pub fn steps_per_ball(&self) -> usize {
         (self.landing_row()).div_ceil(self.ball_speed)
