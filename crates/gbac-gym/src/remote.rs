@@ -67,13 +67,14 @@ impl RemoteEnv {
     fn lock(&self) -> MutexGuard<'_, Worker> {
         self.worker.lock().unwrap_or_else(|p| p.into_inner())
     }
+}
 
-    fn check(&self, action: Action<'_>) -> Result<(), EnvError> {
-        match (&self.space, action) {
-            // The worker clips continuous actions; only their length must fit.
-            (ActionSpace::Box { low, .. }, Action::Continuous(a)) if a.len() == low.len() => Ok(()),
-            _ => self.space.check(action),
-        }
+/// Checks an action for a bridged game: discrete ones against the space; continuous ones
+/// only for their length, since the worker clips them into the box (NaN to 0 first).
+pub(crate) fn check_action(space: &ActionSpace, action: Action<'_>) -> Result<(), EnvError> {
+    match (space, action) {
+        (ActionSpace::Box { low, .. }, Action::Continuous(a)) if a.len() == low.len() => Ok(()),
+        _ => space.check(action),
     }
 }
 
@@ -105,7 +106,7 @@ impl Env for RemoteEnv {
         if !self.is_reset {
             return Err(EnvError::NotReset);
         }
-        self.check(action)?;
+        check_action(&self.space, action)?;
         let record = {
             let worker = Arc::clone(&self.worker);
             let mut worker = worker.lock().unwrap_or_else(|p| p.into_inner());

@@ -3,10 +3,11 @@
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use gbac_envs::{
-    Action, ActionSpace, Actions, Env, EnvError, ObservationSpec, Parallelism, ThreadedVecEnv,
-    VecEnv, VecStep,
+    ActionSpace, Actions, Env, EnvError, ObservationSpec, Parallelism, ThreadedVecEnv, VecEnv,
+    VecStep,
 };
 
+use crate::remote::check_action;
 use crate::worker::Worker;
 
 /// Bridged games behind [`VecEnv`], stepped in parallel across their worker processes.
@@ -90,13 +91,7 @@ impl GymVecEnv {
             return Err(EnvError::NotReset);
         }
         let space = self.inner.action_space();
-        for i in 0..n {
-            let action = actions.get(i);
-            match (space, action) {
-                (ActionSpace::Box { low, .. }, Action::Continuous(a)) if a.len() == low.len() => {}
-                _ => space.check(action)?,
-            }
-        }
+        (0..n).try_for_each(|i| check_action(space, actions.get(i)))?;
         Ok(())
     }
 
@@ -104,26 +99,28 @@ impl GymVecEnv {
     /// sent its message has its reply read, even after another worker failed, so that no
     /// reply is left in a pipe to be mistaken for the answer to a later request.
     fn run_ahead(&mut self, actions: &Actions) -> Result<(), EnvError> {
-        let mut items = Vec::new();
+        let batches: Vec<Vec<(u32, gbac_envs::Action<'_>)>> = self
+            .hosted
+            .iter()
+            .map(|hosted| {
+                hosted
+                    .iter()
+                    .map(|&(i, slot)| (slot, actions.get(i)))
+                    .collect()
+            })
+            .collect();
         let mut sent = vec![false; self.workers.len()];
         let mut first_error = None;
-        for (w, (worker, hosted)) in self.workers.iter().zip(&self.hosted).enumerate() {
-            items.clear();
-            items.extend(hosted.iter().map(|&(i, slot)| (slot, actions.get(i))));
-            match lock(worker).send_steps(&items) {
-                Ok(()) => sent[w] = true,
+        for ((worker, batch), sent) in self.workers.iter().zip(&batches).zip(&mut sent) {
+            match lock(worker).send_steps(batch) {
+                Ok(()) => *sent = true,
                 Err(e) => {
                     first_error.get_or_insert(e);
                 }
             }
         }
-        for (w, (worker, hosted)) in self.workers.iter().zip(&self.hosted).enumerate() {
-            if !sent[w] {
-                continue;
-            }
-            items.clear();
-            items.extend(hosted.iter().map(|&(i, slot)| (slot, actions.get(i))));
-            if let Err(e) = lock(worker).recv_steps(&items) {
+        for ((worker, batch), sent) in self.workers.iter().zip(&batches).zip(&sent) {
+            if *sent && let Err(e) = lock(worker).recv_steps(batch) {
                 first_error.get_or_insert(e);
             }
         }

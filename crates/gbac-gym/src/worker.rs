@@ -370,15 +370,8 @@ impl Worker {
                 first_error.get_or_insert(e);
                 continue;
             }
+            let record = self.parse_step(slot)?;
             let shape = self.slots[slot as usize];
-            if self.reply.len() != STEP_RECORD + shape.spec.len() {
-                return Err(self.fail(format!(
-                    "sent a step of {} bytes, {} expected",
-                    self.reply.len(),
-                    STEP_RECORD + shape.spec.len()
-                )));
-            }
-            let record = self.parse_step(0, shape)?;
             let mut frame = self
                 .spare_frames
                 .pop()
@@ -406,12 +399,8 @@ impl Worker {
         let timeout = self.timeout;
         self.recv(timeout)
             .map_err(|e| self.while_doing(e, "stepping", slot))?;
-        let shape = self.slots[slot as usize];
-        if self.reply.len() != STEP_RECORD + shape.spec.len() {
-            return Err(self.fail(format!("sent a step of {} bytes", self.reply.len())));
-        }
-        let record = self.parse_step(0, shape)?;
-        copy_frame(shape, &self.reply[STEP_RECORD..], frame);
+        let record = self.parse_step(slot)?;
+        copy_frame(self.slots[slot as usize], &self.reply[STEP_RECORD..], frame);
         Ok(record)
     }
 
@@ -464,15 +453,16 @@ impl Worker {
         }
     }
 
-    fn parse_step(&mut self, offset: usize, shape: SlotShape) -> Result<StepRecord, EnvError> {
-        let end = offset + STEP_RECORD + shape.spec.len();
-        if self.reply.len() < end {
+    /// The record of the step reply in `self.reply`, checked to hold `slot`'s frame.
+    fn parse_step(&mut self, slot: u32) -> Result<StepRecord, EnvError> {
+        let need = STEP_RECORD + self.slots[slot as usize].spec.len();
+        if self.reply.len() != need {
             return Err(self.fail(format!(
-                "sent a step reply of {} bytes, at least {end} expected",
+                "sent a step of {} bytes, {need} expected",
                 self.reply.len()
             )));
         }
-        let r = &self.reply[offset..offset + STEP_RECORD];
+        let r = &self.reply[..STEP_RECORD];
         let f64_at = |i: usize| f64::from_le_bytes(r[i..i + 8].try_into().expect("8 bytes"));
         let lives = i32::from_le_bytes(r[10..14].try_into().expect("4 bytes"));
         let length = u64::from_le_bytes(r[23..31].try_into().expect("8 bytes"));
