@@ -209,14 +209,11 @@ def _clip_action(action, low, high):
     return np.clip(np.nan_to_num(action, nan=0.0), low, high)
 
 
-class GymnasiumCarRacing(Game):
-    """gymnasium's Box2D CarRacing: action clipping (NaN -> 0), max-and-skip."""
+class ContinuousGame(Game):
+    """A game with box actions, clipped here (NaN -> 0), and max-and-skip here; subclasses
+    set `self.env` and give `_step_once` and `reset`."""
 
-    def __init__(self, env_id, skip, kwargs):
-        gym = _import_gymnasium()
-        if env_id not in gym.registry:
-            raise _unknown(env_id, gym.registry.keys(), "gymnasium")
-        self.env = gym.make(env_id, **kwargs)
+    def _init_box(self, env_id, skip):
         space = self.env.action_space
         if not hasattr(space, "low"):
             raise WorkerError(f"'{env_id}' has discrete actions; CarRacing needs continuous ones")
@@ -227,6 +224,22 @@ class GymnasiumCarRacing(Game):
         self.action = {"low": self.low.tolist(), "high": self.high.tolist()}
         self.meanings = []
 
+    def step(self, action):
+        action = _clip_action(action, self.low, self.high)
+        frame, reward, terminated, truncated, _ = self.skip.step(self._step_once, action)
+        return frame, reward, terminated, truncated, -1, None
+
+
+class GymnasiumCarRacing(ContinuousGame):
+    """gymnasium's Box2D CarRacing: action clipping (NaN -> 0), max-and-skip."""
+
+    def __init__(self, env_id, skip, kwargs):
+        gym = _import_gymnasium()
+        if env_id not in gym.registry:
+            raise _unknown(env_id, gym.registry.keys(), "gymnasium")
+        self.env = gym.make(env_id, **kwargs)
+        self._init_box(env_id, skip)
+
     def _step_once(self, action):
         obs, reward, terminated, truncated, _ = self.env.step(action)
         return obs, float(reward), terminated, truncated, -1
@@ -234,11 +247,6 @@ class GymnasiumCarRacing(Game):
     def reset(self, seed):
         obs, _ = self.env.reset(seed=seed)
         return obs, -1
-
-    def step(self, action):
-        action = _clip_action(action, self.low, self.high)
-        frame, reward, terminated, truncated, _ = self.skip.step(self._step_once, action)
-        return frame, reward, terminated, truncated, -1, None
 
 
 def _envpool_task(env_id):
@@ -250,23 +258,53 @@ def _envpool_task(env_id):
     return name
 
 
-class EnvpoolAtari(Game):
-    """envpool's C++ Atari with no-op reset and max-and-skip inside it; one envpool instance
-    per game so that resets happen when gbac asks (no autoreset off-by-one)."""
+class EnvpoolGame(Game):
+    """One envpool instance of one env (`self.task`), so that resets happen when gbac asks
+    (no autoreset off-by-one); a seeded reset rebuilds it with the seed."""
+
+    def _open(self, env_id, task, kwargs):
+        import envpool
+
+        self.envpool = envpool
+        if task not in envpool.list_all_envs():
+            raise _unknown(env_id, envpool.list_all_envs(), "envpool")
+        self.task = task
+        self.kwargs = kwargs
+        self.env = self._make(0)
+
+    def _options(self):
+        """envpool.make's task-specific options."""
+        return {}
+
+    def _make(self, seed):
+        return self.envpool.make(
+            self.task,
+            env_type="gymnasium",
+            num_envs=1,
+            batch_size=1,
+            num_threads=1,
+            seed=int(seed % (2**31)),
+            **self._options(),
+            **self.kwargs,
+        )
+
+    def _reset(self, seed):
+        if seed is not None:
+            self.env.close()
+            self.env = self._make(seed)
+        return self.env.reset()
+
+
+class EnvpoolAtari(EnvpoolGame):
+    """envpool's C++ Atari with no-op reset and max-and-skip inside it, everything else off
+    (gbac's Rust wrappers do it), full-size RGB frames."""
 
     layout = "chw"
 
     def __init__(self, env_id, noop_max, skip, kwargs):
-        import envpool
-
-        self.envpool = envpool
-        self.task = _envpool_task(env_id)
-        if self.task not in envpool.list_all_envs():
-            raise _unknown(env_id, envpool.list_all_envs(), "envpool")
         self.noop_max = noop_max
         self.frame_skip = skip
-        self.kwargs = kwargs
-        self.env = self._make(0)
+        self._open(env_id, _envpool_task(env_id), kwargs)
         self.shape = self.env.observation_space.shape
         self.action = {"discrete": int(self.env.action_space.n)}
         gym = _import_gymnasium()
@@ -279,33 +317,23 @@ class EnvpoolAtari(Game):
         self.action_buf = np.zeros(1, dtype=np.int32)
         self.episode_return = 0.0
 
-    def _make(self, seed):
-        return self.envpool.make(
-            self.task,
-            env_type="gymnasium",
-            num_envs=1,
-            batch_size=1,
-            num_threads=1,
-            seed=int(seed % (2**31)),
-            stack_num=1,
-            gray_scale=False,
-            img_height=210,
-            img_width=160,
-            episodic_life=False,
-            reward_clip=False,
-            use_fire_reset=False,
-            noop_max=max(self.noop_max, 1),
-            frame_skip=self.frame_skip,
-            repeat_action_probability=0.0,
-            max_episode_steps=108000 // self.frame_skip,
-            **self.kwargs,
-        )
+    def _options(self):
+        return {
+            "stack_num": 1,
+            "gray_scale": False,
+            "img_height": 210,
+            "img_width": 160,
+            "episodic_life": False,
+            "reward_clip": False,
+            "use_fire_reset": False,
+            "noop_max": max(self.noop_max, 1),
+            "frame_skip": self.frame_skip,
+            "repeat_action_probability": 0.0,
+            "max_episode_steps": 108000 // self.frame_skip,
+        }
 
     def reset(self, seed):
-        if seed is not None:
-            self.env.close()
-            self.env = self._make(seed)
-        obs, info = self.env.reset()
+        obs, info = self._reset(seed)
         self.episode_return = 0.0
         return obs[0], int(info["lives"][0])
 
@@ -323,38 +351,14 @@ class EnvpoolAtari(Game):
         return obs[0], reward, terminated, truncated, int(info["lives"][0]), episode
 
 
-class EnvpoolCarRacing(Game):
+class EnvpoolCarRacing(EnvpoolGame, ContinuousGame):
     """envpool's C++ CarRacing (one frame per step) with action clipping and max-and-skip
     here, as for gymnasium."""
 
     def __init__(self, env_id, skip, kwargs):
-        import envpool
-
-        self.envpool = envpool
-        if env_id not in envpool.list_all_envs():
-            raise _unknown(env_id, envpool.list_all_envs(), "envpool")
-        self.env_id = env_id
-        self.kwargs = kwargs
-        self.env = self._make(0)
-        space = self.env.action_space
-        self.low = space.low.astype(np.float32)
-        self.high = space.high.astype(np.float32)
-        self.skip = MaxAndSkip(skip)
-        self.shape = self.env.observation_space.shape
-        self.action = {"low": self.low.tolist(), "high": self.high.tolist()}
-        self.meanings = []
+        self._open(env_id, env_id, kwargs)
+        self._init_box(env_id, skip)
         self.action_buf = np.zeros((1, len(self.low)), dtype=np.float32)
-
-    def _make(self, seed):
-        return self.envpool.make(
-            self.env_id,
-            env_type="gymnasium",
-            num_envs=1,
-            batch_size=1,
-            num_threads=1,
-            seed=int(seed % (2**31)),
-            **self.kwargs,
-        )
 
     def _step_once(self, action):
         self.action_buf[0] = action
@@ -362,16 +366,8 @@ class EnvpoolCarRacing(Game):
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), -1
 
     def reset(self, seed):
-        if seed is not None:
-            self.env.close()
-            self.env = self._make(seed)
-        obs, _ = self.env.reset()
+        obs, _ = self._reset(seed)
         return obs[0], -1
-
-    def step(self, action):
-        action = _clip_action(action, self.low, self.high)
-        frame, reward, terminated, truncated, _ = self.skip.step(self._step_once, action)
-        return frame, reward, terminated, truncated, -1, None
 
 
 def make_game(config):
