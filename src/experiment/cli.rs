@@ -7,7 +7,7 @@ use clap::{Args, Parser, Subcommand};
 use gbac_gym::Backend;
 
 use super::report::write_report;
-use super::sweep::{experiment_args, grid, slurm_script};
+use super::sweep::{SweepRun, experiment_args, grid, slurm_script};
 use super::{Algo, Experiment, Game, Result, default_run_dir};
 
 /// Train and test one run (the default), or evaluate, run seeds, sweep glimpses, report.
@@ -281,19 +281,12 @@ pub fn run(game: Game, cli: Cli) -> Result<()> {
             let root = run.run_dir.clone().unwrap_or_else(|| {
                 PathBuf::from("runs").join(format!("{}-seeds", base.run_name()))
             });
-            let runs: Vec<(Experiment, PathBuf)> = (0..seeds)
-                .map(|k| {
-                    let mut exp = base.clone();
-                    exp.train.seed = base.train.seed + k;
-                    let dir = root.join(exp.run_name());
-                    (exp, dir)
-                })
-                .collect();
-            run_all(&runs, parallel, run.resume)?;
-            report(
-                &runs.iter().map(|(_, d)| d.clone()).collect::<Vec<_>>(),
-                &root.join("report"),
-            )
+            let seed_list: Vec<u64> = (0..seeds).map(|k| base.train.seed + k).collect();
+            let (runs, notes) = grid(&base, &[base.patches], &[base.glimpse], &seed_list, &root);
+            if let Some(note) = notes.first() {
+                return Err(note.clone().into());
+            }
+            run_and_report(&runs, parallel, run.resume, &root)
         }
         Some(Command::Sweep {
             patch_counts,
@@ -331,13 +324,7 @@ pub fn run(game: Game, cli: Cli) -> Result<()> {
                 );
                 return Ok(());
             }
-            let runs: Vec<(Experiment, PathBuf)> =
-                runs.into_iter().map(|r| (r.experiment, r.dir)).collect();
-            run_all(&runs, false, run.resume)?;
-            report(
-                &runs.iter().map(|(_, d)| d.clone()).collect::<Vec<_>>(),
-                &root.join("report"),
-            )
+            run_and_report(&runs, false, run.resume, &root)
         }
         Some(Command::Report { dirs, out }) => report(&expand(&dirs), &out),
     }
@@ -401,10 +388,21 @@ fn test(exp: &Experiment, dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Runs experiments one after another, or as child processes of this program at once.
-fn run_all(runs: &[(Experiment, PathBuf)], parallel: bool, resume: bool) -> Result<()> {
+/// Runs experiments one after another, or as child processes of this program at once,
+/// then reports them into `root/report`.
+fn run_and_report(runs: &[SweepRun], parallel: bool, resume: bool, root: &Path) -> Result<()> {
+    run_all(runs, parallel, resume)?;
+    let dirs: Vec<PathBuf> = runs.iter().map(|r| r.dir.clone()).collect();
+    report(&dirs, &root.join("report"))
+}
+
+fn run_all(runs: &[SweepRun], parallel: bool, resume: bool) -> Result<()> {
     if !parallel {
-        for (exp, dir) in runs {
+        for SweepRun {
+            experiment: exp,
+            dir,
+        } in runs
+        {
             train_and_test(
                 exp,
                 dir,
@@ -415,7 +413,11 @@ fn run_all(runs: &[(Experiment, PathBuf)], parallel: bool, resume: bool) -> Resu
     }
     let exe = std::env::current_exe()?;
     let mut children = Vec::new();
-    for (exp, dir) in runs {
+    for SweepRun {
+        experiment: exp,
+        dir,
+    } in runs
+    {
         std::fs::create_dir_all(dir)?;
         let log = std::fs::File::create(dir.join("stdout.log"))?;
         let mut args = experiment_args(exp, dir);

@@ -17,7 +17,8 @@ pub struct SweepRun {
 }
 
 /// The runs of a grid over `patches` x `glimpses` x `seeds` on `base`, in `root`, and a note
-/// for each size that does not fit the frame (skipped).
+/// for each size that does not fit the frame (skipped; only models with glimpses are
+/// checked).
 ///
 /// ```
 /// use gbac::experiment::{Algo, Experiment, Game, sweep};
@@ -39,7 +40,8 @@ pub fn grid(
     let mut notes = Vec::new();
     for &p in patches {
         for &g in glimpses {
-            if let Err(e) = Retina::new(&RetinaConfig::new(g, p), frame) {
+            let fits = Retina::new(&RetinaConfig::new(g, p), frame);
+            if let (true, Err(e)) = (base.algo.has_glimpse(), fits) {
                 notes.push(format!("skipped {p}p x {g}: {e}"));
                 continue;
             }
