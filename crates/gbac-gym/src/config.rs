@@ -1,10 +1,9 @@
 //! What to build: the game, the backend, the wrapper stack, the workers.
 
-use std::collections::HashSet;
 use std::fmt;
 use std::path::PathBuf;
 use std::str::FromStr;
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use gbac_envs::wrappers::{
@@ -362,27 +361,14 @@ impl GymConfig {
         Ok((workers, games))
     }
 
-    /// The Python to use, checked once per process for its packages.
+    /// The Python to use, checked for its packages ([`Python::check`] remembers a pass).
     fn python(&self) -> Result<Python, EnvError> {
-        static CHECKED: OnceLock<Mutex<HashSet<(PathBuf, Backend)>>> = OnceLock::new();
         let python = match &self.python {
             Some(path) => Python::new(path),
             None => Python::resolve(self.backend)?,
         };
         if python.source() == PythonSource::Explicit {
-            let key = (python.executable().to_owned(), self.backend);
-            let checked = CHECKED.get_or_init(Default::default);
-            if !checked
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .contains(&key)
-            {
-                python.check(self.backend)?;
-                checked
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .insert(key);
-            }
+            python.check(self.backend)?;
         }
         Ok(python)
     }

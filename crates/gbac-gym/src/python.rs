@@ -15,6 +15,7 @@ use std::fs::{self, File};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
+use std::sync::Mutex;
 
 use gbac_envs::EnvError;
 
@@ -143,6 +144,16 @@ impl Python {
     /// # Errors
     /// [`EnvError::Backend`] naming the missing package and the pip command that installs it.
     pub fn check(&self, backend: Backend) -> Result<(), EnvError> {
+        // Importing gymnasium takes about a second: a pass is remembered for the process.
+        static PASSED: Mutex<Vec<(PathBuf, Backend)>> = Mutex::new(Vec::new());
+        let key = (self.executable.clone(), backend);
+        if PASSED
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .contains(&key)
+        {
+            return Ok(());
+        }
         for reqs in backend.requirements() {
             let out = Command::new(&self.executable)
                 .args(["-c", reqs.check])
@@ -172,6 +183,7 @@ impl Python {
                 )));
             }
         }
+        PASSED.lock().unwrap_or_else(|p| p.into_inner()).push(key);
         Ok(())
     }
 

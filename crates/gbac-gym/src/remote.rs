@@ -90,8 +90,7 @@ impl Env for RemoteEnv {
     fn reset(&mut self, seed: Option<u64>) -> Result<Reset<'_>, EnvError> {
         self.is_reset = false;
         let lives = {
-            let worker = Arc::clone(&self.worker);
-            let mut worker = worker.lock().unwrap_or_else(|p| p.into_inner());
+            let mut worker = self.worker.lock().unwrap_or_else(|p| p.into_inner());
             worker.reset_now(self.slot, seed, &mut self.frame)?
         };
         self.lives = lives;
@@ -108,8 +107,7 @@ impl Env for RemoteEnv {
         }
         check_action(&self.space, action)?;
         let record = {
-            let worker = Arc::clone(&self.worker);
-            let mut worker = worker.lock().unwrap_or_else(|p| p.into_inner());
+            let mut worker = self.worker.lock().unwrap_or_else(|p| p.into_inner());
             match worker.take_pending(self.slot) {
                 Some(pending) => {
                     if !pending.action.matches(action) {
