@@ -1,4 +1,4 @@
-//! gbac's native Catch on a 48x32 frame (no Python): with no flags, GBAC 2p x 12, 250k steps; GBAC reaches about +3.7 where PPO Random reaches about +0.5 (docs/ppo.md).
+//! gbac's native Catch on a 48x32 frame (no Python): with no flags, GBAC 2p x 12, location sigma 0.3, 250k steps; docs/ppo.md has GBAC against PPO Random over 5 seeds.
 //!
 //! `cargo run --release --example catch -- --help` lists every flag; subcommands `eval`,
 //! `seeds`, `sweep` and `report` test a run, run several seeds, sweep glimpses and write

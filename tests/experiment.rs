@@ -90,6 +90,39 @@ fn flags_override_the_games_defaults() {
     let args = sweep::experiment_args(&quirky, Path::new("runs/q"));
     let back = Cli::try_parse_from(std::iter::once("pong".to_owned()).chain(args)).unwrap();
     assert_eq!(back.run.experiment(Game::Pong), quirky);
+    // The location policy's settings: fixed by default (Catch 0.3, Pong the paper's 0.1), a
+    // learned sigma and a location entropy bonus on request; every way survives the trip
+    // through the flags.
+    let catch = parse(&[]).run.experiment(Game::Catch);
+    assert!(!catch.learn_location_sigma && catch.location_sigma == 0.3);
+    assert_eq!(catch.train.loc_ent_coef, 0.0);
+    assert!(!parse(&[]).run.experiment(Game::Pong).learn_location_sigma);
+    let learned_catch = parse(&[
+        "--learn-location-sigma",
+        "--location-sigma",
+        "1",
+        "--loc-ent-coef",
+        "0.01",
+    ])
+    .run
+    .experiment(Game::Catch);
+    assert!(learned_catch.learn_location_sigma && learned_catch.train.loc_ent_coef == 0.01);
+    let off = parse(&["--fixed-location-sigma"])
+        .run
+        .experiment(Game::Catch);
+    assert!(!off.learn_location_sigma);
+    let learned = parse(&["--learn-location-sigma", "--location-sigma", "0.5"])
+        .run
+        .experiment(Game::Pong);
+    assert!(learned.learn_location_sigma && learned.location_sigma == 0.5);
+    for exp in [&catch, &learned_catch, &learned, &off] {
+        let args = sweep::experiment_args(exp, Path::new("runs/q"));
+        let back = Cli::try_parse_from(std::iter::once("pong".to_owned()).chain(args)).unwrap();
+        assert_eq!(&back.run.experiment(exp.game), exp);
+    }
+    assert!(
+        Cli::try_parse_from(["pong", "--learn-location-sigma", "--fixed-location-sigma"]).is_err()
+    );
     assert!(matches!(
         parse(&["eval", "--run-dir", "x"]).command,
         Some(Command::Eval { .. })

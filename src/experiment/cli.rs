@@ -153,9 +153,18 @@ pub struct RunArgs {
     /// Stop an update's epochs early above this approximate KL.
     #[arg(long)]
     pub target_kl: Option<f64>,
-    /// Sigma of GBAC's truncated-normal location policy.
+    /// Sigma of GBAC's truncated-normal location policy (the starting value when learned).
     #[arg(long)]
     pub location_sigma: Option<f64>,
+    /// Learn GBAC's location sigma (a log-sigma per coordinate, trained by the location loss).
+    #[arg(long, conflicts_with = "fixed_location_sigma")]
+    pub learn_location_sigma: bool,
+    /// Keep GBAC's location sigma fixed (the paper's setting).
+    #[arg(long)]
+    pub fixed_location_sigma: bool,
+    /// Entropy bonus of the location policy.
+    #[arg(long)]
+    pub loc_ent_coef: Option<f64>,
     /// Adam's epsilon.
     #[arg(long)]
     pub adam_eps: Option<f64>,
@@ -207,6 +216,7 @@ impl RunArgs {
             clip_coef => t.clip_coef,
             loc_clip_coef => t.loc_clip_coef,
             ent_coef => t.ent_coef,
+            loc_ent_coef => t.loc_ent_coef,
             vf_coef => t.vf_coef,
             max_grad_norm => t.max_grad_norm,
             gamma => t.gamma,
@@ -227,6 +237,8 @@ impl RunArgs {
         t.quirks.minibatch_mean_location_ratio |= self.quirk_minibatch_location_ratio;
         t.quirks.location_reset_each_rollout |= self.quirk_location_reset;
         exp.detach_locator_input |= self.quirk_detach_locator;
+        exp.learn_location_sigma =
+            (exp.learn_location_sigma || self.learn_location_sigma) && !self.fixed_location_sigma;
         exp.resize = self.resize;
         exp
     }

@@ -22,6 +22,7 @@
 //! ```
 
 pub mod cli;
+pub mod credit;
 mod eval;
 pub mod report;
 pub mod sweep;
@@ -122,9 +123,16 @@ impl Game {
         }
     }
 
-    /// The location policy's sigma (paper 0.1; Catch 0.3, see docs/ppo.md).
+    /// The location policy's sigma: the paper's fixed 0.1 on the paper's games, a fixed 0.3
+    /// on Catch, where 0.1 does not find the paddle (docs/ppo.md, "Learning where to look").
     pub fn default_location_sigma(self) -> f64 {
         if self == Self::Catch { 0.3 } else { 0.1 }
+    }
+
+    /// Whether GBAC learns its location sigma by default: never (the paper fixes it); a
+    /// learned sigma (`--learn-location-sigma`) is an option, measured in docs/ppo.md.
+    pub fn default_learn_location_sigma(self) -> bool {
+        false
     }
 
     /// The model's frame `[C, H, W]` (before frame stacking).
@@ -191,8 +199,11 @@ pub struct Experiment {
     pub glimpse: usize,
     /// Atari: resize frames to 84x84 instead of the full 210x160.
     pub resize: bool,
-    /// GBAC's location sigma.
+    /// GBAC's location sigma (the starting value when learned).
     pub location_sigma: f64,
+    /// Learn GBAC's location sigma (a log-sigma per coordinate) instead of fixing it.
+    #[serde(default)]
+    pub learn_location_sigma: bool,
     /// The paper code's quirk: GBAC's locator reads a detached location-LSTM output.
     #[serde(default)]
     pub detach_locator_input: bool,
@@ -218,6 +229,7 @@ impl Experiment {
             glimpse,
             resize: false,
             location_sigma: game.default_location_sigma(),
+            learn_location_sigma: game.default_learn_location_sigma(),
             detach_locator_input: false,
             backend: Backend::Gymnasium,
             eval_episodes: 100,
@@ -305,6 +317,7 @@ impl Experiment {
                     actions,
                 )
                 .with_location_sigma(self.location_sigma)
+                .with_learn_location_sigma(self.learn_location_sigma)
                 .with_detach_locator_input(self.detach_locator_input);
                 if catch {
                     config = config

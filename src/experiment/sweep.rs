@@ -90,6 +90,8 @@ pub fn experiment_args(exp: &Experiment, dir: &Path) -> Vec<String> {
         t.loc_clip_coef.to_string(),
         "--ent-coef".into(),
         t.ent_coef.to_string(),
+        "--loc-ent-coef".into(),
+        t.loc_ent_coef.to_string(),
         "--vf-coef".into(),
         t.vf_coef.to_string(),
         "--max-grad-norm".into(),
@@ -125,6 +127,8 @@ pub fn experiment_args(exp: &Experiment, dir: &Path) -> Vec<String> {
             "--quirk-location-reset",
         ),
         (exp.detach_locator_input, "--quirk-detach-locator"),
+        (exp.learn_location_sigma, "--learn-location-sigma"),
+        (!exp.learn_location_sigma, "--fixed-location-sigma"),
     ] {
         if on {
             args.push(flag.into());

@@ -1,6 +1,6 @@
 //! The native tasks: determinism, rules, reference returns, errors.
 
-use gbac_envs::native::{Catch, CatchConfig, Pursuit, PursuitConfig};
+use gbac_envs::native::{Catch, CatchConfig, Cue, CueConfig, Pursuit, PursuitConfig};
 use gbac_envs::{Action, ActionSpace, Env, EnvError, ObservationSpec};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
@@ -267,4 +267,129 @@ fn a_small_catch_for_quick_tests() {
         mean_return(&mut env, 20, |e| vec![e.oracle_action() as f32]),
         5.0
     );
+}
+
+#[test]
+fn cue_reference_returns_chance_and_oracle() {
+    let config = CueConfig::default();
+    let mut env = Cue::new(config).unwrap();
+    let oracle = mean_return(&mut env, 50, |e| vec![e.oracle_action() as f32]);
+    assert_eq!(oracle, config.steps as f64);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+    let random = mean_return(&mut env, 2000, |_| vec![rng.random_range(0..3) as f32]);
+    println!(
+        "Cue (default): oracle {oracle}, random {random:.2}, chance {:.2}",
+        config.chance_return()
+    );
+    assert!((random - config.chance_return()).abs() < 0.1, "{random}");
+    // The first action is the only blind one for a glimpse agent at the centre.
+    assert!((config.optimal_return() - 7.0 - 1.0 / 3.0).abs() < 1e-12);
+}
+
+#[test]
+fn cue_symbol_sits_in_the_corner_and_decoys_stay_away() {
+    let config = CueConfig::default();
+    let mut env = Cue::new(config).unwrap();
+    let [r0, c0, h, w] = config.cue_box();
+    assert_eq!([r0, c0, h, w], [24, 24, 8, 8]);
+    let half = h / 2;
+    let mut seen = [false; 3];
+    for seed in 0..50 {
+        let frame = env.reset(Some(seed)).unwrap().observation.to_vec();
+        let symbol = env.oracle_action();
+        seen[symbol] = true;
+        // Two of the four blocks are lit in the corner, in the symbol's pattern.
+        let lit = |r: usize, c: usize| frame[(r0 + r) * config.width + c0 + c] == 255;
+        let blocks = [lit(0, 0), lit(0, half), lit(half, 0), lit(half, half)];
+        // Top bar, bottom bar, left bar: each block tells some of them apart.
+        let patterns = [
+            [true, true, false, false],
+            [false, false, true, true],
+            [true, false, true, false],
+        ];
+        assert_eq!(blocks, patterns[symbol], "seed {seed}");
+        // Only the cue is bright; the decoys are dim, drawn, and away from the corner.
+        assert_eq!(frame.iter().filter(|&&p| p == 255).count(), 2 * half * half);
+        assert!(frame.contains(&96), "seed {seed}: no decoy drawn");
+        for r in config.height - 2 * h..config.height {
+            for c in config.width - 2 * w..config.width {
+                if r < r0 || c < c0 {
+                    assert_eq!(frame[r * config.width + c], 0, "seed {seed} at {r},{c}");
+                }
+            }
+        }
+    }
+    assert_eq!(seen, [true; 3], "every action's symbol shows up");
+}
+
+#[test]
+fn cue_resumes_exactly_from_a_saved_state() {
+    let config = CueConfig::default();
+    let mut env = Cue::new(config).unwrap();
+    env.reset(Some(9)).unwrap();
+    env.step(Action::Discrete(1)).unwrap();
+    let saved = env.save_state().unwrap();
+    let mut copy = Cue::new(config).unwrap();
+    copy.load_state(&saved).unwrap();
+    for t in 0..20 {
+        let a = Action::Discrete(t % 3);
+        let (x, y) = (env.step(a).unwrap(), copy.step(a).unwrap());
+        assert_eq!(
+            (x.observation, x.reward, x.done()),
+            (y.observation, y.reward, y.done())
+        );
+        if x.done() {
+            env.reset(None).unwrap();
+            copy.reset(None).unwrap();
+        }
+    }
+    let other = Cue::new(CueConfig {
+        decoys: 1,
+        ..config
+    })
+    .unwrap();
+    let mut other = other;
+    assert!(other.load_state(&saved).is_err());
+}
+
+#[test]
+fn cue_episode_is_steps_long_and_pays_only_the_symbol() {
+    let config = CueConfig::default();
+    let mut env = Cue::new(config).unwrap();
+    env.reset(Some(7)).unwrap();
+    for t in 0..config.steps {
+        let right = env.oracle_action();
+        let wrong = (right + 1) % config.num_actions;
+        let action = if t % 2 == 0 { right } else { wrong };
+        let step = env.step(Action::Discrete(action)).unwrap();
+        assert_eq!(step.reward, if t % 2 == 0 { 1.0 } else { 0.0 });
+        assert_eq!(step.terminated, t + 1 == config.steps);
+    }
+    assert_eq!(
+        env.step(Action::Discrete(0)).unwrap_err(),
+        EnvError::NotReset
+    );
+    let bad = |c: CueConfig| Cue::new(c).unwrap_err().to_string();
+    assert!(
+        bad(CueConfig {
+            cue_size: 3,
+            ..config
+        })
+        .contains("even")
+    );
+    assert!(
+        bad(CueConfig {
+            num_actions: 7,
+            ..config
+        })
+        .contains("2 to 6")
+    );
+    assert!(
+        bad(CueConfig {
+            height: 12,
+            ..config
+        })
+        .contains("too small")
+    );
+    assert!(bad(CueConfig { steps: 0, ..config }).contains("steps"));
 }

@@ -509,6 +509,11 @@ pub struct PpoRandomConfig {
     /// LSTM hidden size.
     #[config(default = 128)]
     pub lstm_hidden: usize,
+    /// A control, not the paper's baseline: glimpse every frame at this `[row, col]` instead
+    /// of a random location (e.g. where the target is known to be, for the action learner's
+    /// own ceiling with a glimpse that always sees it).
+    #[config(default = "None")]
+    pub fixed_location: Option<[f32; 2]>,
 }
 
 impl PpoRandomConfig {
@@ -547,12 +552,20 @@ impl PpoRandomConfig {
         )?;
         let cnn_config = self.glimpse_cnn();
         let glimpse = cnn_config.init_with_rng(rng, device)?;
+        if let Some(l) = self.fixed_location
+            && !l.iter().all(|v| (-1.0..=1.0).contains(v))
+        {
+            return Err(NetworkError::Config(format!(
+                "fixed_location must lie in [-1, 1]^2, got {l:?}"
+            )));
+        }
         let core = RecurrentCore::new(self.h_g, self.lstm_hidden, self.actions, rng, device);
         Ok(PpoRandom {
             glimpse,
             core,
             retina,
             cnn_config,
+            fixed_location: self.fixed_location,
         })
     }
 }
@@ -568,6 +581,8 @@ pub struct PpoRandom {
     retina: Retina,
     #[module(skip)]
     cnn_config: CnnConfig,
+    #[module(skip)]
+    fixed_location: Option<[f32; 2]>,
 }
 
 impl PpoRandom {
@@ -598,7 +613,8 @@ impl Agent for PpoRandom {
         self.core.initial_state(num_envs)
     }
 
-    /// Glimpses each frame at a fresh uniform location in `[-1, 1]^2` drawn from `rng`.
+    /// Glimpses each frame at a fresh uniform location in `[-1, 1]^2` drawn from `rng` (at
+    /// the fixed location, when one is configured).
     fn act<R: Rng + ?Sized>(
         &self,
         frames: Frames<'_>,
@@ -608,11 +624,12 @@ impl Agent for PpoRandom {
         rng: &mut R,
     ) -> Result<Act, NetworkError> {
         let locations: Vec<[f32; 2]> = (0..dones.len())
-            .map(|_| {
-                [
+            .map(|_| match self.fixed_location {
+                Some(l) => l,
+                None => [
                     rng.random_range(-1.0f32..=1.0),
                     rng.random_range(-1.0f32..=1.0),
-                ]
+                ],
             })
             .collect();
         let features = self.features(frames, &locations)?;
@@ -620,14 +637,16 @@ impl Agent for PpoRandom {
             .act(features, dones, state, mode, rng, Some(locations))
     }
 
-    /// Values at the centre location (the critic's bootstrap needs no random draw).
+    /// Values at the centre location (the critic's bootstrap needs no random draw), or at
+    /// the fixed location.
     fn value(
         &self,
         frames: Frames<'_>,
         dones: &[bool],
         state: &RecurrentState,
     ) -> Result<Vec<f32>, NetworkError> {
-        let features = self.features(frames, &vec![[0.0, 0.0]; dones.len()])?;
+        let at = self.fixed_location.unwrap_or([0.0, 0.0]);
+        let features = self.features(frames, &vec![at; dones.len()])?;
         self.core.value(features, dones, state)
     }
 

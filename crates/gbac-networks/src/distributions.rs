@@ -120,7 +120,8 @@ impl DiagGaussian {
 }
 
 /// Truncated normal distributions `TN(mu, sigma, low, high)` over tensors of means, with a
-/// fixed `sigma` (the location policy's, spec §3/§8).
+/// fixed `sigma` (the location policy's, spec §3/§8) or learned log-sigmas
+/// ([`with_log_sigma`](Self::with_log_sigma)).
 ///
 /// Exact while `mu` lies in `[low, high]`, which GBAC's `tanh` locator guarantees; outside
 /// it the normaliser `Z` is evaluated in `f32` and clamped away from 0 so values stay finite.
@@ -137,7 +138,10 @@ impl DiagGaussian {
 #[derive(Debug, Clone)]
 pub struct TruncatedNormalTensor<const D: usize> {
     mu: Tensor<D>,
+    /// The fixed sigma, unless `log_sigma` is given.
     sigma: f64,
+    /// Log-sigmas (learned, so gradients reach them), shaped like `mu`.
+    log_sigma: Option<Tensor<D>>,
     low: f64,
     high: f64,
 }
@@ -149,6 +153,43 @@ impl<const D: usize> TruncatedNormalTensor<D> {
     /// If `sigma` is not positive or the bounds are not ordered.
     pub fn new(mu: Tensor<D>, sigma: f64, low: f64, high: f64) -> Self {
         assert!(sigma > 0.0, "truncated normal needs sigma > 0, got {sigma}");
+        Self::checked(mu, sigma, None, low, high)
+    }
+
+    /// Means `mu` and log-sigmas `log_sigma` of the same shape (e.g. a learned
+    /// per-coordinate parameter expanded over the batch), bounds `low < high`. Log-probs
+    /// and entropies carry gradients to `log_sigma`.
+    ///
+    /// ```
+    /// use burn::tensor::Tensor;
+    /// use gbac_networks::distributions::TruncatedNormalTensor;
+    ///
+    /// let device = burn::tensor::Device::flex();
+    /// let mu = Tensor::<1>::from_floats([0.0], &device);
+    /// let log_sigma = Tensor::<1>::from_floats([0.05f32.ln()], &device);
+    /// let dist = TruncatedNormalTensor::with_log_sigma(mu, log_sigma, -1.0, 1.0);
+    /// let lp: f32 = dist.log_prob(Tensor::<1>::from_floats([0.0], &device)).into_scalar();
+    /// assert!((lp - 2.076_793_7).abs() < 1e-5);
+    /// ```
+    ///
+    /// # Panics
+    /// If the bounds are not ordered or the shapes differ.
+    pub fn with_log_sigma(mu: Tensor<D>, log_sigma: Tensor<D>, low: f64, high: f64) -> Self {
+        assert_eq!(
+            mu.dims(),
+            log_sigma.dims(),
+            "truncated normal needs one log-sigma per mean"
+        );
+        Self::checked(mu, 1.0, Some(log_sigma), low, high)
+    }
+
+    fn checked(
+        mu: Tensor<D>,
+        sigma: f64,
+        log_sigma: Option<Tensor<D>>,
+        low: f64,
+        high: f64,
+    ) -> Self {
         assert!(
             low < high,
             "truncated normal needs low < high, got [{low}, {high}]"
@@ -156,18 +197,31 @@ impl<const D: usize> TruncatedNormalTensor<D> {
         Self {
             mu,
             sigma,
+            log_sigma,
             low,
             high,
         }
     }
 
+    /// `t / sigma`.
+    fn scaled(&self, t: Tensor<D>) -> Tensor<D> {
+        match &self.log_sigma {
+            None => t.div_scalar(self.sigma),
+            Some(log_sigma) => t.div(log_sigma.clone().exp()),
+        }
+    }
+
+    /// `t - ln sigma - c`.
+    fn minus_log_sigma(&self, t: Tensor<D>, c: f64) -> Tensor<D> {
+        match &self.log_sigma {
+            None => t.sub_scalar(c + self.sigma.ln()),
+            Some(log_sigma) => t.sub(log_sigma.clone()).sub_scalar(c),
+        }
+    }
+
     fn standardised(&self, bound: f64) -> Tensor<D> {
         // (bound - mu) / sigma
-        self.mu
-            .clone()
-            .neg()
-            .add_scalar(bound)
-            .div_scalar(self.sigma)
+        self.scaled(self.mu.clone().neg().add_scalar(bound))
     }
 
     /// `ln Z` with `Z = Phi(beta) - Phi(alpha)`.
@@ -180,10 +234,8 @@ impl<const D: usize> TruncatedNormalTensor<D> {
 
     /// Log-density of `x` (same shape as `mu`); `x` is assumed inside `[low, high]`.
     pub fn log_prob(&self, x: Tensor<D>) -> Tensor<D> {
-        let z = x.sub(self.mu.clone()).div_scalar(self.sigma);
-        z.square()
-            .mul_scalar(-0.5)
-            .sub_scalar(LN_SQRT_2PI + self.sigma.ln())
+        let z = self.scaled(x.sub(self.mu.clone()));
+        self.minus_log_sigma(z.square().mul_scalar(-0.5), LN_SQRT_2PI)
             .sub(self.log_z())
     }
 
@@ -195,9 +247,9 @@ impl<const D: usize> TruncatedNormalTensor<D> {
         let a_phi = alpha.clone().mul(std_normal_pdf(alpha));
         let b_phi = beta.clone().mul(std_normal_pdf(beta));
         let ratio = a_phi.sub(b_phi).div(log_z.clone().exp().mul_scalar(2.0));
-        log_z
-            .add_scalar(0.5 + LN_SQRT_2PI + self.sigma.ln())
-            .add(ratio)
+        // ln Z + 1/2 + ln sqrt(2 pi) + ln sigma + ratio
+        let with_sigma = self.minus_log_sigma(log_z.neg(), 0.5 + LN_SQRT_2PI).neg();
+        with_sigma.add(ratio)
     }
 }
 

@@ -12,7 +12,7 @@
 //! replays each as one batched input projection plus a stepped recurrence.
 
 use burn::config::Config;
-use burn::module::{Module, ParamId};
+use burn::module::{Module, Param, ParamId};
 use burn::nn::Linear;
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -27,7 +27,7 @@ use crate::agent::{
 use crate::cnn::{Cnn, CnnConfig, glimpse_conv_layout};
 use crate::distributions::{TruncatedNormal, TruncatedNormalTensor};
 use crate::heads::{ActorCritic, read_rows};
-use crate::init::{ACTOR_GAIN, RELU_GAIN, linear};
+use crate::init::{RELU_GAIN, linear};
 use crate::lstm::{FusedLstm, LstmConfig, LstmState};
 use crate::summary::ModelSummary;
 
@@ -68,9 +68,20 @@ pub struct GbacConfig {
     /// Hidden size of the locator.
     #[config(default = 64)]
     pub locator_hidden: usize,
-    /// Fixed sigma of the truncated-normal location policy (paper table 0.1; its code 0.05).
+    /// Sigma of the truncated-normal location policy (paper table 0.1; its code 0.05): fixed,
+    /// or the starting value when [`learn_location_sigma`](Self::learn_location_sigma).
     #[config(default = 0.1)]
     pub location_sigma: f64,
+    /// Learn the location policy's sigma: a state-independent log-sigma per coordinate,
+    /// starting at `location_sigma`, trained by the location loss at the location learning
+    /// rate (as the Gaussian actor's log-std). Off by default (the paper's fixed sigma).
+    #[config(default = false)]
+    pub learn_location_sigma: bool,
+    /// Orthogonal gain of the locator's output layer. 0.01 (the default, CleanRL's actor-head
+    /// gain) starts every mean near the centre; the paper's code leaves the layer at
+    /// PyTorch's default initialisation.
+    #[config(default = 0.01)]
+    pub locator_gain: f64,
     /// Quirk of the paper's code, off by default: detach the location LSTM's output before
     /// the locator, so the location loss trains only the locator (spec §5).
     #[config(default = false)]
@@ -118,6 +129,12 @@ impl GbacConfig {
                 self.location_sigma
             )));
         }
+        if !(self.locator_gain > 0.0 && self.locator_gain.is_finite()) {
+            return Err(NetworkError::Config(format!(
+                "locator_gain must be positive, got {}",
+                self.locator_gain
+            )));
+        }
         if self.actions.head_outputs() == 0 {
             return Err(NetworkError::Config(
                 "the action space has no actions".into(),
@@ -155,7 +172,11 @@ impl GbacConfig {
                 rng,
                 device,
             ),
-            locator_out: linear(self.locator_hidden, 2, ACTOR_GAIN, rng, device),
+            locator_out: linear(self.locator_hidden, 2, self.locator_gain, rng, device),
+            log_sigma: self.learn_location_sigma.then(|| {
+                let ln = self.location_sigma.ln() as f32;
+                Param::from_tensor(Tensor::from_floats([ln, ln], device))
+            }),
         };
         Ok(Gbac {
             glimpse,
@@ -185,7 +206,8 @@ impl GbacConfig {
 }
 
 /// The location network: location features, the what/where merge, the location LSTM and
-/// the locator. Its parameters train at the location learning rate.
+/// the locator. All but the merge train at the location learning rate
+/// ([`Agent::location_param_ids`]).
 #[derive(Module, Debug)]
 pub struct LocationNetwork {
     /// `l_{t-1} -> l_out`, `2 -> h_l`.
@@ -200,6 +222,8 @@ pub struct LocationNetwork {
     pub locator_hidden: Linear,
     /// Locator output `64 -> 2` (then tanh).
     pub locator_out: Linear,
+    /// The learned log-sigma per coordinate `[2]`, when the sigma is learned.
+    pub log_sigma: Option<Param<Tensor<1>>>,
 }
 
 impl LocationNetwork {
@@ -254,9 +278,16 @@ impl Gbac {
         &self.retina
     }
 
-    /// The location policy's fixed sigma.
-    pub fn location_sigma(&self) -> f64 {
-        self.config.sigma
+    /// The location policy's sigma per coordinate `[row, col]`: the fixed one, or the
+    /// learned one now.
+    pub fn location_sigma(&self) -> [f64; 2] {
+        match &self.location.log_sigma {
+            Some(p) => {
+                let v: Vec<f32> = p.val().into_data().try_into_vec().expect("f32 log-sigma");
+                [f64::from(v[0]).exp(), f64::from(v[1]).exp()]
+            }
+            None => [self.config.sigma; 2],
+        }
     }
 
     fn device(&self) -> Device {
@@ -402,6 +433,7 @@ impl Agent for Gbac {
         let rows = read_rows(columns, self.heads.log_std_host());
         let (actions, action_log_probs, values) = self.heads.choose(&rows, n, mode, rng);
         let a = self.heads.spec().head_outputs();
+        let sigma = self.location_sigma();
         let mut locations = Vec::with_capacity(n);
         let mut location_log_probs = Vec::with_capacity(n);
         for i in 0..n {
@@ -409,8 +441,8 @@ impl Agent for Gbac {
             let mut l = [0.0f32; 2];
             let mut lp = 0.0f64;
             for d in 0..2 {
-                let tn = TruncatedNormal::new(f64::from(mu[d]), self.config.sigma, -1.0, 1.0)
-                    .expect("tanh keeps mu finite and sigma is validated");
+                let tn = TruncatedNormal::new(f64::from(mu[d]), sigma[d], -1.0, 1.0)
+                    .expect("tanh keeps mu finite and sigma is positive");
                 let x = match mode {
                     ActMode::Sample => tn.sample(rng),
                     ActMode::Greedy => f64::from(mu[d]),
@@ -484,7 +516,13 @@ impl Agent for Gbac {
         let mu = self
             .location
             .locate(h_location, self.config.detach_locator_input);
-        let dist = TruncatedNormalTensor::new(mu, self.config.sigma, -1.0, 1.0);
+        let dist = match &self.location.log_sigma {
+            Some(log_sigma) => {
+                let log_sigma = log_sigma.val().reshape([1, 2]).expand([n, 2]);
+                TruncatedNormalTensor::with_log_sigma(mu, log_sigma, -1.0, 1.0)
+            }
+            None => TruncatedNormalTensor::new(mu, self.config.sigma, -1.0, 1.0),
+        };
         let location_log_probs = dist
             .log_prob(locations_tensor(chosen, &device))
             .sum_dim(1)
@@ -546,10 +584,24 @@ impl Agent for Gbac {
             &loc.locator_hidden,
         );
         s.push("location.locator2", vec![2], &loc.locator_out);
+        if let Some(log_sigma) = &loc.log_sigma {
+            s.push("location.log_sigma", vec![2], log_sigma);
+        }
         s
     }
 
+    /// The location FC, the location LSTM, the locator and the learned log-sigma, as in the
+    /// paper's code (spec §5); the what/where merge layers train with the main parameters
+    /// (they get gradient from the location loss only).
     fn location_param_ids(&self) -> Vec<ParamId> {
-        param_ids(&self.location)
+        let loc = &self.location;
+        let mut ids = param_ids(&loc.location_fc);
+        ids.extend(param_ids(&loc.lstm));
+        ids.extend(param_ids(&loc.locator_hidden));
+        ids.extend(param_ids(&loc.locator_out));
+        if let Some(log_sigma) = &loc.log_sigma {
+            ids.push(log_sigma.id);
+        }
+        ids
     }
 }

@@ -130,10 +130,20 @@ fn replay_matches<A: Agent>(model: &A, envs: usize, steps: usize) {
                 .flatten()
                 .all(|x| (-1.0..=1.0).contains(x))
         );
-        // Every frame that starts an episode is glimpsed at the centre.
-        for (d, l) in r.dones.iter().zip(&r.glimpse_locations) {
+        // Every frame that starts an episode is glimpsed at the centre, every other one
+        // where the step before chose: the location chosen at t pays off through the glimpse
+        // at t + 1 only.
+        for (i, (d, l)) in r.dones.iter().zip(&r.glimpse_locations).enumerate() {
             if *d {
                 assert_eq!(*l, [0.0, 0.0]);
+            } else if i >= envs {
+                assert_eq!(
+                    *l,
+                    r.locations[i - envs],
+                    "step {}, env {}",
+                    i / envs,
+                    i % envs
+                );
             }
         }
     }
@@ -391,4 +401,37 @@ fn greedy_mode_is_deterministic() {
         .unwrap();
     assert_eq!(a.actions, b.actions);
     assert_eq!(a.locations, b.locations);
+}
+
+#[test]
+fn a_learned_location_sigma_replays_trains_and_reports() {
+    let device = Device::flex().autodiff();
+    let config = small_gbac(ActionSpec::Discrete(3))
+        .with_learn_location_sigma(true)
+        .with_location_sigma(0.5);
+    let model = config.init(&device).unwrap();
+    let sigma = model.location_sigma();
+    assert!((sigma[0] - 0.5).abs() < 1e-6 && (sigma[1] - 0.5).abs() < 1e-6);
+    // Sampled on the host with the learned sigma, replayed by the tensors with it.
+    replay_matches(&model.valid(), 2, 5);
+    // The location loss reaches the log-sigma; the action loss does not.
+    let r = rollout(&model.valid(), 2, 3, &model.valid().initial_state(2), 4);
+    let initial = model.initial_state(2);
+    let eval = model.evaluate(&r.batch(2, &initial)).unwrap();
+    let log_sigma = model.location.log_sigma.as_ref().unwrap().val();
+    let grads = eval.location_log_probs.unwrap().sum().backward();
+    let g = log_sigma
+        .grad(&grads)
+        .expect("the log-sigma gets a gradient");
+    assert!(g.abs().sum().into_scalar::<f32>() > 0.0);
+    let eval = model.evaluate(&r.batch(2, &initial)).unwrap();
+    let grads = eval.action_log_probs.sum().backward();
+    assert!(log_sigma.grad(&grads).is_none());
+    // A bad gain is refused with the reason.
+    let err = small_gbac(ActionSpec::Discrete(3))
+        .with_locator_gain(0.0)
+        .init(&device)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("locator_gain must be positive"), "{err}");
 }

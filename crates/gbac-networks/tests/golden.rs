@@ -81,9 +81,18 @@ fn tensor_values_match_every_case_in_f32() {
         let n = idx.len();
         let mu = Tensor::<1>::from_floats(pick(&mus).as_slice(), &device);
         let x = Tensor::<1>::from_floats(pick(&xs).as_slice(), &device);
-        let dist = TruncatedNormalTensor::new(mu, sigma, -1.0, 1.0);
-        let lp: Vec<f32> = dist.log_prob(x).into_data().try_into_vec().unwrap();
+        let dist = TruncatedNormalTensor::new(mu.clone(), sigma, -1.0, 1.0);
+        let lp: Vec<f32> = dist.log_prob(x.clone()).into_data().try_into_vec().unwrap();
         let h: Vec<f32> = dist.entropy().into_data().try_into_vec().unwrap();
+        // The learned-sigma form, given the same sigma as a log-sigma tensor, agrees.
+        let log_sigma = Tensor::<1>::from_floats(vec![sigma.ln() as f32; n].as_slice(), &device);
+        let learned = TruncatedNormalTensor::with_log_sigma(mu, log_sigma, -1.0, 1.0);
+        let lp2: Vec<f32> = learned.log_prob(x).into_data().try_into_vec().unwrap();
+        let h2: Vec<f32> = learned.entropy().into_data().try_into_vec().unwrap();
+        for k in 0..n {
+            assert_relative_eq!(lp2[k], lp[k], max_relative = 1e-5, epsilon = 1e-5);
+            assert_relative_eq!(h2[k], h[k], max_relative = 1e-5, epsilon = 1e-5);
+        }
         assert_eq!(lp.len(), n);
         for (k, &i) in idx.iter().enumerate() {
             let c = &cases[i];
@@ -121,4 +130,34 @@ fn tensor_log_prob_has_the_gradient_of_the_closed_form() {
     let z = tn.log_normaliser().exp();
     let want = (x0 - mu0) / (sigma * sigma) - (phi(alpha) - phi(beta)) / (sigma * z);
     assert_relative_eq!(f64::from(g), want, max_relative = 1e-4);
+}
+
+#[test]
+fn learned_log_sigma_gets_the_gradient_of_the_closed_form() {
+    // d/d ln(sigma) of log p(x) = z^2 - 1 - d ln Z / d ln(sigma), with
+    // d ln Z / d ln(sigma) = (alpha phi(alpha) - beta phi(beta)) / Z, checked against a
+    // central finite difference of the host (f64) log-density.
+    let device = Device::flex().autodiff();
+    for (mu0, sigma0, x0) in [
+        (0.0f64, 0.3f64, 0.2f64),
+        (0.8, 0.5, -0.3),
+        (-0.95, 0.1, -0.9),
+    ] {
+        let mu = Tensor::<1>::from_floats([mu0 as f32], &device);
+        let log_sigma = Tensor::<1>::from_floats([sigma0.ln() as f32], &device).require_grad();
+        let x = Tensor::<1>::from_floats([x0 as f32], &device);
+        let lp = TruncatedNormalTensor::with_log_sigma(mu, log_sigma.clone(), -1.0, 1.0)
+            .log_prob(x)
+            .sum();
+        let grads = lp.backward();
+        let g: f32 = log_sigma.grad(&grads).unwrap().into_scalar();
+        let h = 1e-5;
+        let at = |ls: f64| {
+            TruncatedNormal::new(mu0, ls.exp(), -1.0, 1.0)
+                .unwrap()
+                .log_prob(x0)
+        };
+        let want = (at(sigma0.ln() + h) - at(sigma0.ln() - h)) / (2.0 * h);
+        assert_relative_eq!(f64::from(g), want, max_relative = 1e-3, epsilon = 1e-4);
+    }
 }

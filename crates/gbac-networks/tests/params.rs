@@ -70,7 +70,18 @@ fn the_summary_lists_layers_with_shapes() {
     let location: usize = model.location_param_ids().len();
     assert_eq!(
         location,
-        7 * 2,
-        "5 linears + the LSTM's 2, weight and bias each"
+        5 * 2,
+        "the location FC, the locator's 2 linears and the LSTM's 2, weight and bias each; \
+         not the what/where merge (spec §5)"
     );
+    let learned = GbacConfig::atari(6)
+        .with_learn_location_sigma(true)
+        .init(&Device::flex())
+        .unwrap();
+    assert_eq!(
+        learned.location_param_ids().len(),
+        5 * 2 + 1,
+        "plus the log-sigma"
+    );
+    assert_eq!(learned.summary().total(), 1_729_449 + 2);
 }

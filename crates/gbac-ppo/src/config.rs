@@ -36,8 +36,12 @@ pub struct TrainConfig {
     pub loc_clip_coef: f64,
     /// Clip the value loss around the rollout's values.
     pub clip_vloss: bool,
-    /// Entropy bonus of the action policy (the location policy gets none).
+    /// Entropy bonus of the action policy.
     pub ent_coef: f64,
+    /// Entropy bonus of the location policy (0, the paper's, by default; it matters only
+    /// for a learned location sigma, which it keeps from collapsing early).
+    #[serde(default)]
+    pub loc_ent_coef: f64,
     /// Value-loss coefficient.
     pub vf_coef: f64,
     /// Global gradient-norm clip over all parameters together.
@@ -93,6 +97,7 @@ impl TrainConfig {
             loc_clip_coef: 0.2,
             clip_vloss: true,
             ent_coef: 0.01,
+            loc_ent_coef: 0.0,
             vf_coef: 0.5,
             max_grad_norm: 0.5,
             learning_rate: 2.5e-4,
@@ -220,6 +225,15 @@ impl TrainConfig {
         ] {
             if !(v > 0.0 && v.is_finite()) {
                 return bad(format!("{name} must be positive, got {v}"));
+            }
+        }
+        for (name, v) in [
+            ("ent_coef", self.ent_coef),
+            ("loc_ent_coef", self.loc_ent_coef),
+            ("vf_coef", self.vf_coef),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(format!("{name} must be finite and not negative, got {v}"));
             }
         }
         Ok(())

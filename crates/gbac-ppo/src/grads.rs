@@ -69,18 +69,25 @@ pub fn clip_global_grad_norm<M: Module>(
     sets: &mut [&mut GradientsParams],
     max_norm: f64,
 ) -> f64 {
-    let norm = sets
-        .iter()
-        .map(|g| sum_squares(module, g))
-        .sum::<f64>()
-        .sqrt();
+    clip_global_grad_norm_per_set(module, sets, max_norm).0
+}
+
+/// [`clip_global_grad_norm`], also returning each set's own norm before clipping (e.g. the
+/// action and the location parameters', to compare their sizes).
+pub fn clip_global_grad_norm_per_set<M: Module>(
+    module: &M,
+    sets: &mut [&mut GradientsParams],
+    max_norm: f64,
+) -> (f64, Vec<f64>) {
+    let squares: Vec<f64> = sets.iter().map(|g| sum_squares(module, g)).collect();
+    let norm = squares.iter().sum::<f64>().sqrt();
     let coef = max_norm / (norm + 1e-6);
     if coef < 1.0 {
         for g in sets.iter_mut() {
             scale_grads(module, g, coef);
         }
     }
-    norm
+    (norm, squares.into_iter().map(f64::sqrt).collect())
 }
 
 #[cfg(test)]
@@ -99,8 +106,10 @@ mod tests {
         let mut bias =
             GradientsParams::from_params(&mut raw, &layer, &[layer.bias.as_ref().unwrap().id]);
         let mut weight = GradientsParams::from_module(&mut raw, &layer);
-        let norm = clip_global_grad_norm(&layer, &mut [&mut weight, &mut bias], 1.0);
+        let (norm, per_set) =
+            clip_global_grad_norm_per_set(&layer, &mut [&mut weight, &mut bias], 1.0);
         assert!((norm - 26f64.sqrt()).abs() < 1e-5, "{norm}");
+        assert!((per_set[0] - 5.0).abs() < 1e-5 && (per_set[1] - 1.0).abs() < 1e-5);
         let after = (sum_squares(&layer, &weight) + sum_squares(&layer, &bias)).sqrt();
         assert!((after - 1.0).abs() < 1e-5, "clipped to {after}");
         let w: Vec<f32> = weight

@@ -40,5 +40,5 @@ pub use error::PpoError;
 pub use gae::gae;
 pub use metrics::{EpisodeRecord, Metrics, explained_variance};
 pub use rollout::{Minibatch, Rollout};
-pub use trainer::{ProgressMode, RunDir, TrainSummary, Trainer};
+pub use trainer::{Probe, ProgressMode, RunDir, TrainSummary, Trainer};
 pub use update::{Optimizers, UpdateStats, ppo_update};

@@ -1,6 +1,7 @@
 //! Per-update metrics with CleanRL's names, appended to `metrics.jsonl` as they come, and
 //! finished episodes to `episodes.jsonl`.
 
+use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::Path;
@@ -65,6 +66,27 @@ pub struct Metrics {
     /// Global gradient norm before clipping (mean over minibatches).
     #[serde(rename = "losses/grad_norm")]
     pub grad_norm: f64,
+    /// Norm of the action, critic and glimpse parameters' gradient before clipping.
+    #[serde(rename = "losses/grad_norm_main", default)]
+    pub grad_norm_main: f64,
+    /// Norm of the location parameters' gradient before clipping.
+    #[serde(rename = "losses/grad_norm_location", default)]
+    pub grad_norm_location: f64,
+    /// Fraction of the rollout's chosen locations that the location loss used (the others
+    /// were chosen on an episode's last step and never glimpsed).
+    #[serde(rename = "losses/loc_used_frac", default)]
+    pub loc_used_frac: f64,
+    /// Mean and standard deviation of the glimpse rows and columns of the rollout
+    /// (`[row mean, row std, col mean, col std]`), for models with a retina.
+    #[serde(
+        rename = "charts/glimpse_location",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub glimpse_location: Option<[f64; 4]>,
+    /// What a [`Trainer::with_probe`](crate::Trainer::with_probe) measured on the rollout.
+    #[serde(rename = "probe", default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub probe: BTreeMap<String, f64>,
     /// Seconds this update spent stepping the environments.
     #[serde(rename = "perf/env_s")]
     pub env_s: f64,
@@ -97,6 +119,11 @@ impl Metrics {
             loc_clipfrac: s.loc_clipfrac,
             explained_variance: 0.0,
             grad_norm: s.grad_norm,
+            grad_norm_main: s.grad_norm_main,
+            grad_norm_location: s.grad_norm_location,
+            loc_used_frac: s.loc_used_frac,
+            glimpse_location: None,
+            probe: BTreeMap::new(),
             env_s: 0.0,
             inference_s: 0.0,
             update_s: 0.0,
@@ -160,6 +187,26 @@ pub fn explained_variance(values: &[f32], returns: &[f32]) -> f64 {
     1.0 - variance(residuals) / var_y
 }
 
+/// `[row mean, row std, col mean, col std]` of `locations` (population std); `None` when
+/// there are none.
+pub(crate) fn location_moments(locations: &[[f32; 2]]) -> Option<[f64; 4]> {
+    if locations.is_empty() {
+        return None;
+    }
+    let n = locations.len() as f64;
+    let moments = |d: usize| {
+        let mean = locations.iter().map(|l| f64::from(l[d])).sum::<f64>() / n;
+        let var = locations
+            .iter()
+            .map(|l| (f64::from(l[d]) - mean).powi(2))
+            .sum::<f64>()
+            / n;
+        (mean, var.sqrt())
+    };
+    let ((rm, rs), (cm, cs)) = (moments(0), moments(1));
+    Some([rm, rs, cm, cs])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -173,5 +220,12 @@ mod tests {
         let values = [0.5, 2.5, 2.5, 4.5];
         assert!((explained_variance(&values, &returns) - 0.8).abs() < 1e-12);
         assert!(explained_variance(&[1.0, 2.0], &[3.0, 3.0]).is_nan());
+    }
+
+    #[test]
+    fn location_moments_by_hand() {
+        assert_eq!(super::location_moments(&[]), None);
+        let m = super::location_moments(&[[0.5, -1.0], [-0.5, 1.0]]).unwrap();
+        assert_eq!(m, [0.0, 0.5, 0.0, 1.0]);
     }
 }

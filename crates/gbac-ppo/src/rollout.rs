@@ -32,6 +32,10 @@ pub struct Rollout {
     pub locations: Vec<[f32; 2]>,
     /// Their log-probabilities.
     pub location_log_probs: Vec<f32>,
+    /// `[T, N]`: the frame after this step starts a new episode, so the location chosen
+    /// here is never glimpsed (the new episode's first frame is glimpsed at the centre) and
+    /// the location loss leaves it out. Set by [`Rollout::finish`].
+    pub next_starts: Vec<bool>,
     /// The recurrent state before the first step.
     pub initial_state: RecurrentState,
     /// Sequences each env's steps are cut into for minibatches (1: whole envs).
@@ -61,6 +65,9 @@ pub struct Minibatch {
     pub log_probs: Vec<f32>,
     /// Old location log-probs `[T * B]` (empty without a location policy).
     pub location_log_probs: Vec<f32>,
+    /// 1 where the chosen location is glimpsed at the next step, 0 where the next frame
+    /// starts an episode (empty without a location policy).
+    pub location_mask: Vec<f32>,
     /// Old values.
     pub values: Vec<f32>,
     /// Advantages.
@@ -111,6 +118,7 @@ impl Rollout {
             glimpse_locations: Vec::new(),
             locations: Vec::new(),
             location_log_probs: Vec::new(),
+            next_starts: Vec::new(),
             initial_state,
             chunks,
             chunk_states: Vec::new(),
@@ -146,6 +154,19 @@ impl Rollout {
             self.locations.extend_from_slice(l);
             self.location_log_probs.extend_from_slice(lp);
         }
+    }
+
+    /// Ends the rollout: `last_starts` are the start flags of the frames after its last
+    /// step, which fill [`next_starts`](Self::next_starts).
+    ///
+    /// # Panics
+    /// If `last_starts` does not have one flag per env.
+    pub fn finish(&mut self, last_starts: &[bool]) {
+        assert_eq!(last_starts.len(), self.num_envs, "one start flag per env");
+        self.next_starts.clear();
+        self.next_starts
+            .extend_from_slice(&self.starts[self.num_envs.min(self.starts.len())..]);
+        self.next_starts.extend_from_slice(last_starts);
     }
 
     /// Sequences in the rollout, `N * chunks`.
@@ -205,6 +226,14 @@ impl Rollout {
             initial_state,
             log_probs: gather(&self.log_probs, n, 1, len, &pairs),
             location_log_probs: gather(&self.location_log_probs, n, 1, len, &pairs),
+            location_mask: if self.locations.is_empty() {
+                Vec::new()
+            } else {
+                gather(&self.next_starts, n, 1, len, &pairs)
+                    .into_iter()
+                    .map(|s| if s { 0.0 } else { 1.0 })
+                    .collect()
+            },
             values: gather(&self.values, n, 1, len, &pairs),
             advantages: gather(&self.advantages, n, 1, len, &pairs),
             returns: gather(&self.returns, n, 1, len, &pairs),

@@ -17,7 +17,7 @@ use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 
 use crate::checkpoint::{Checkpoint, CheckpointMeta, RolloutState, load_model_bytes, model_bytes};
-use crate::metrics::{EpisodeRecord, JsonLines, Metrics, explained_variance};
+use crate::metrics::{EpisodeRecord, JsonLines, Metrics, explained_variance, location_moments};
 use crate::rollout::Rollout;
 use crate::update::{Optimizers, ppo_update};
 use crate::{PpoError, TrainConfig, gae};
@@ -112,7 +112,12 @@ pub struct Trainer<A: Agent + Clone, V: VecEnv> {
     /// Per-pixel observation normalisation (CarRacing), with the current frames normalised.
     obs_norm: Option<ObservationNormalizer>,
     obs_buf: Vec<f32>,
+    probe: Option<Probe<A>>,
 }
+
+/// A measurement of each rollout, written under `probe` in `metrics.jsonl` (see
+/// [`Trainer::with_probe`]).
+pub type Probe<A> = Box<dyn FnMut(&A, &Rollout) -> Vec<(String, f64)>>;
 
 /// The frames the model reads now: the envs' own, or their normalised copy.
 fn current<'a>(norm: &Option<ObservationNormalizer>, buf: &'a [f32], raw: &'a [u8]) -> Frames<'a> {
@@ -166,6 +171,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         Ok(Self {
             obs_norm,
             obs_buf,
+            probe: None,
             optimizers: Optimizers::new(&model, &config),
             state: model.valid().initial_state(n),
             model,
@@ -265,6 +271,27 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
     /// Write `latest.ckpt` every `n` updates (default 1) and at the end.
     pub fn with_checkpoint_every(mut self, n: u64) -> Self {
         self.checkpoint_every = n.max(1);
+        self
+    }
+
+    /// Measure each rollout before its update with `probe` (given the model that collected
+    /// it): the named values land under `probe` in that update's `metrics.jsonl` line and
+    /// [`last_metrics`](Self::last_metrics). For task-specific diagnostics, e.g. the
+    /// fraction of glimpses that see a target.
+    ///
+    /// ```no_run
+    /// # fn demo<A: gbac_networks::Agent + Clone, V: gbac_envs::VecEnv>(trainer: gbac_ppo::Trainer<A, V>) {
+    /// let trainer = trainer.with_probe(|_model, rollout| {
+    ///     let low = rollout.glimpse_locations.iter().filter(|l| l[0] > 0.5).count();
+    ///     vec![("glimpses_low".into(), low as f64 / rollout.glimpse_locations.len().max(1) as f64)]
+    /// });
+    /// # }
+    /// ```
+    pub fn with_probe(
+        mut self,
+        probe: impl FnMut(&A, &Rollout) -> Vec<(String, f64)> + 'static,
+    ) -> Self {
+        self.probe = Some(Box::new(probe));
         self
     }
 
@@ -509,6 +536,11 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         };
         let mut rng = update_rng(config.seed, update);
         let (rollout, finished, [env_s, inference_s]) = self.rollout(&mut rng)?;
+        let probed = self
+            .probe
+            .as_mut()
+            .map(|probe| probe(&self.model, &rollout))
+            .unwrap_or_default();
         let update_start = Instant::now();
         let (model, stats) = ppo_update(
             self.model.clone(),
@@ -542,6 +574,8 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             (self.global_step - steps_at_start) as f64 / started.elapsed().as_secs_f64().max(1e-9);
         metrics.learning_rate = config.learning_rate * lr_frac;
         metrics.explained_variance = explained_variance(&rollout.values, &rollout.returns);
+        metrics.glimpse_location = location_moments(&rollout.glimpse_locations);
+        metrics.probe = probed.into_iter().collect();
         let improved = match (metrics.avg_return_last_100, self.best_avg) {
             (Some(avg), Some(best)) => avg > best,
             (Some(_), None) => true,
@@ -672,6 +706,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         );
         r.advantages = adv;
         r.returns = ret;
+        r.finish(&self.starts);
         Ok((r, finished, [env_s, inference_s]))
     }
 }

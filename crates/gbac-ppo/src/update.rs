@@ -12,7 +12,7 @@ use rand::Rng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
-use crate::grads::clip_global_grad_norm;
+use crate::grads::clip_global_grad_norm_per_set;
 use crate::rollout::Rollout;
 use crate::{PpoError, TrainConfig};
 
@@ -42,7 +42,7 @@ impl Optimizers {
     }
 
     /// One step: clip the global norm, then each optimiser on its parameters.
-    /// Returns the model and the norm before clipping.
+    /// Returns the model and the norms before clipping: `[global, main, location]`.
     pub fn step<A: Agent>(
         &mut self,
         model: A,
@@ -50,13 +50,15 @@ impl Optimizers {
         lr: f64,
         loc_lr: f64,
         max_grad_norm: f64,
-    ) -> (A, f64) {
+    ) -> (A, [f64; 3]) {
         let mut raw = loss.backward();
         let mut location = GradientsParams::from_params(&mut raw, &model, &self.location_ids);
         let mut main = GradientsParams::from_module(&mut raw, &model);
-        let norm = clip_global_grad_norm(&model, &mut [&mut main, &mut location], max_grad_norm);
+        let (norm, sets) =
+            clip_global_grad_norm_per_set(&model, &mut [&mut main, &mut location], max_grad_norm);
+        let norms = [norm, sets[0], sets[1]];
         if !norm.is_finite() {
-            return (model, norm);
+            return (model, norms);
         }
         let model = self.main.step(lr, model, main);
         let model = if location.is_empty() {
@@ -64,7 +66,7 @@ impl Optimizers {
         } else {
             self.location.step(loc_lr, model, location)
         };
-        (model, norm)
+        (model, norms)
     }
 }
 
@@ -91,6 +93,16 @@ pub struct UpdateStats {
     pub loc_clipfrac: f64,
     /// Global gradient norm before clipping.
     pub grad_norm: f64,
+    /// Norm of the main (action, critic, glimpse) parameters' gradient before clipping.
+    #[serde(default)]
+    pub grad_norm_main: f64,
+    /// Norm of the location parameters' gradient before clipping.
+    #[serde(default)]
+    pub grad_norm_location: f64,
+    /// Fraction of location samples in the location loss (the rest chose a location for a
+    /// frame that starts a new episode, which is glimpsed at the centre instead).
+    #[serde(default)]
+    pub loc_used_frac: f64,
     /// Epochs run (fewer than configured after a target-KL stop).
     pub epochs: usize,
 }
@@ -124,16 +136,31 @@ fn clipped_surrogate(
     advantages: &Tensor<1>,
     clip: f64,
 ) -> (Tensor<1>, f64, f64) {
+    masked_clipped_surrogate(logratio, advantages, clip, None)
+}
+
+/// [`clipped_surrogate`] over the samples where `mask` (host `[n]`, 0 or 1) is 1: the mean
+/// and the statistics are taken over those only (0 when there are none).
+fn masked_clipped_surrogate(
+    logratio: Tensor<1>,
+    advantages: &Tensor<1>,
+    clip: f64,
+    mask: Option<(&[f32], &Tensor<1>)>,
+) -> (Tensor<1>, f64, f64) {
     let lr = host(&logratio.clone().detach());
-    let n = lr.len().max(1) as f64;
+    let used = |i: usize| mask.is_none_or(|(m, _)| m[i] > 0.0);
+    let n = (0..lr.len()).filter(|&i| used(i)).count().max(1) as f64;
     let kl = lr
         .iter()
-        .map(|&l| (f64::from(l).exp() - 1.0) - f64::from(l))
+        .enumerate()
+        .filter(|&(i, _)| used(i))
+        .map(|(_, &l)| (f64::from(l).exp() - 1.0) - f64::from(l))
         .sum::<f64>()
         / n;
     let clipfrac = lr
         .iter()
-        .filter(|&&l| (f64::from(l).exp() - 1.0).abs() > clip)
+        .enumerate()
+        .filter(|&(i, &l)| used(i) && (f64::from(l).exp() - 1.0).abs() > clip)
         .count() as f64
         / n;
     let ratio = logratio.exp();
@@ -142,7 +169,12 @@ fn clipped_surrogate(
         .clamp(1.0 - clip, 1.0 + clip)
         .mul(advantages.clone())
         .neg();
-    (a.max_pair(b).mean(), kl, clipfrac)
+    let per_sample = a.max_pair(b);
+    let loss = match mask {
+        None => per_sample.mean(),
+        Some((_, m)) => per_sample.mul(m.clone()).sum().div_scalar(n),
+    };
+    (loss, kl, clipfrac)
 }
 
 /// Run the update's epochs over `rollout`; returns the trained model and the mean stats.
@@ -167,6 +199,7 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
     let per = config.sequences_per_minibatch();
     let mut stats = UpdateStats::default();
     let mut count = 0.0;
+    let mut used_frac = 0.0;
     for epoch in 0..config.update_epochs {
         envs.shuffle(rng);
         let mut epoch_kl = 0.0;
@@ -187,22 +220,49 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
             let mut loss = pg_loss.clone();
             let (mut loc_loss_v, mut loc_kl, mut loc_clipfrac, mut loc_entropy) =
                 (0.0, 0.0, 0.0, 0.0);
+            // A location chosen on an episode's last step is never glimpsed (the next frame
+            // starts an episode, glimpsed at the centre): it leaves the location loss, whose
+            // advantage would be noise. The paper code's quirk keeps every sample.
+            let quirk = config.quirks.minibatch_mean_location_ratio;
+            let loc_mask = (!quirk && !mb.location_mask.is_empty()).then(|| {
+                (
+                    mb.location_mask.as_slice(),
+                    tensor(&mb.location_mask, &device),
+                )
+            });
+            if let Some((m, _)) = &loc_mask {
+                used_frac += m.iter().map(|&v| f64::from(v)).sum::<f64>() / m.len() as f64;
+            } else {
+                used_frac += 1.0;
+            }
+            let mask_ref = loc_mask.as_ref().map(|(m, t)| (*m, t));
             if let Some(llp) = eval.location_log_probs {
                 let loc_logratio = llp.sub(tensor(&mb.location_log_probs, &device));
-                let loc_logratio = if config.quirks.minibatch_mean_location_ratio {
+                let loc_logratio = if quirk {
                     // The paper code's quirk: one ratio per minibatch.
                     let [n] = loc_logratio.dims();
                     loc_logratio.mean().expand([n])
                 } else {
                     loc_logratio
                 };
-                let (loc_loss, k, c) = clipped_surrogate(loc_logratio, &adv, config.loc_clip_coef);
+                let (loc_loss, k, c) =
+                    masked_clipped_surrogate(loc_logratio, &adv, config.loc_clip_coef, mask_ref);
                 loc_loss_v = f64::from(loc_loss.clone().into_scalar::<f32>());
                 (loc_kl, loc_clipfrac) = (k, c);
                 loss = loss.add(loc_loss);
             }
             if let Some(h) = eval.location_entropy {
-                loc_entropy = f64::from(h.mean().into_scalar::<f32>());
+                let h = match mask_ref {
+                    Some((m, t)) => {
+                        let used = m.iter().filter(|&&v| v > 0.0).count().max(1);
+                        h.mul(t.clone()).sum().div_scalar(used as f64)
+                    }
+                    None => h.mean(),
+                };
+                loc_entropy = f64::from(h.clone().into_scalar::<f32>());
+                if config.loc_ent_coef > 0.0 {
+                    loss = loss.sub(h.mul_scalar(config.loc_ent_coef));
+                }
             }
 
             let returns = tensor(&mb.returns, &device);
@@ -235,7 +295,7 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
                     value: loss_v,
                 });
             }
-            let (m, norm) = optimizers.step(
+            let (m, [norm, norm_main, norm_location]) = optimizers.step(
                 model,
                 loss,
                 config.learning_rate * lr_frac,
@@ -260,6 +320,8 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
             stats.action_clipfrac += clipfrac;
             stats.loc_clipfrac += loc_clipfrac;
             stats.grad_norm += norm;
+            stats.grad_norm_main += norm_main;
+            stats.grad_norm_location += norm_location;
             count += 1.0;
             epoch_kl += kl;
             epoch_mbs += 1.0;
@@ -283,9 +345,12 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
         &mut stats.action_clipfrac,
         &mut stats.loc_clipfrac,
         &mut stats.grad_norm,
+        &mut stats.grad_norm_main,
+        &mut stats.grad_norm_location,
     ] {
         *v /= count;
     }
+    stats.loc_used_frac = used_frac / count;
     Ok((model, stats))
 }
 
@@ -315,5 +380,24 @@ mod tests {
         assert_eq!(clipfrac, 1.0);
         let want_kl = ((0.5f64.exp() - 1.0 - 0.5) + ((-0.5f64).exp() - 1.0 + 0.5)) / 2.0;
         assert!((kl - want_kl).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_masked_surrogate_averages_over_the_used_samples_only() {
+        let device = Device::flex();
+        // Ratios 1 (log 0): per-sample loss -A. Samples 0 and 2 used: mean of -1 and -3.
+        let logratio = tensor(&[0.0, 0.0, 0.0, 0.0], &device);
+        let adv = tensor(&[1.0, 2.0, 3.0, 4.0], &device);
+        let mask = [1.0, 0.0, 1.0, 0.0];
+        let m = tensor(&mask, &device);
+        let (loss, kl, clipfrac) =
+            masked_clipped_surrogate(logratio.clone(), &adv, 0.2, Some((&mask, &m)));
+        assert_eq!(loss.into_scalar::<f32>(), -2.0);
+        assert_eq!((kl, clipfrac), (0.0, 0.0));
+        // Nothing used: a zero loss, not a NaN.
+        let none = [0.0; 4];
+        let z = tensor(&none, &device);
+        let (loss, _, _) = masked_clipped_surrogate(logratio, &adv, 0.2, Some((&none, &z)));
+        assert_eq!(loss.into_scalar::<f32>(), 0.0);
     }
 }

@@ -213,3 +213,74 @@ fn chunked_sequences_replay_from_their_own_start_state() {
     let (_, v) = replay_gaps(&model, &wrong, &[4]);
     assert!(v > 1e-4, "the stored state matters: gap {v}");
 }
+
+/// The location chosen on an episode's last step is never glimpsed (the next frame starts an
+/// episode and is glimpsed at the centre): it leaves the location loss, and a rollout of only
+/// such steps leaves the location network as it was while the action policy still learns.
+#[test]
+fn locations_chosen_before_an_episode_start_leave_the_location_loss() {
+    let device = Device::flex().autodiff();
+    let m = model(&device);
+    let cfg = config();
+    let mut r = rollout(&m, 4, 16);
+    // The flags of the frames after each step: the next step's start flags, then the last.
+    r.finish(&[false, true, false, false]);
+    assert_eq!(r.next_starts.len(), 64);
+    assert!(r.next_starts[..60].iter().all(|s| !s), "only t = 0 starts");
+    assert_eq!(&r.next_starts[60..], &[false, true, false, false]);
+    let run = |r: &Rollout| {
+        let mut opt = Optimizers::new(&m, &cfg);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+        ppo_update(m.clone(), &mut opt, r, &cfg, 1.0, 1, &mut rng).unwrap()
+    };
+    let (_, stats) = run(&r);
+    assert!(
+        (stats.loc_used_frac - 63.0 / 64.0).abs() < 1e-9,
+        "{}",
+        stats.loc_used_frac
+    );
+
+    r.next_starts = vec![true; 64];
+    let (after, stats) = run(&r);
+    assert_eq!((stats.loc_used_frac, stats.loc_loss), (0.0, 0.0));
+    assert_eq!(stats.grad_norm_location, 0.0);
+    let weights = |p: &burn::module::Param<burn::tensor::Tensor<2>>| {
+        p.val().into_data().try_into_vec::<f32>().unwrap()
+    };
+    assert_eq!(
+        weights(&after.location.locator_out.weight),
+        weights(&m.location.locator_out.weight),
+        "no location gradient"
+    );
+    assert_ne!(
+        weights(&after.heads.actor.weight),
+        weights(&m.heads.actor.weight),
+        "the action policy still learns"
+    );
+}
+
+/// The update reports both parameter groups' gradient norms, which make up the global one.
+#[test]
+fn the_update_reports_each_groups_gradient_norm() {
+    let device = Device::flex().autodiff();
+    let m = model(&device);
+    let cfg = TrainConfig {
+        update_epochs: 1,
+        num_minibatches: 1,
+        ..config()
+    };
+    let r = rollout(&m, 4, 16);
+    let mut opt = Optimizers::new(&m, &cfg);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+    let (_, s) = ppo_update(m, &mut opt, &r, &cfg, 1.0, 1, &mut rng).unwrap();
+    assert!(
+        s.grad_norm_main > 0.0 && s.grad_norm_location > 0.0,
+        "{s:?}"
+    );
+    let total = (s.grad_norm_main.powi(2) + s.grad_norm_location.powi(2)).sqrt();
+    assert!(
+        (total - s.grad_norm).abs() < 1e-4 * s.grad_norm,
+        "{total} vs {}",
+        s.grad_norm
+    );
+}

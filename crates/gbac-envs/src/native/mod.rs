@@ -3,13 +3,17 @@
 //!
 //! - [`Catch`]: catch a small falling ball with a paddle; discrete actions. A small glimpse
 //!   must follow the ball to score.
+//! - [`Cue`]: a small symbol in a fixed corner says which action pays; the diagnostic task
+//!   of the location policy (only a glimpse at the corner beats chance).
 //! - [`Pursuit`]: steer a cursor onto a moving target; continuous actions, exercising the
 //!   Gaussian-policy path that CarRacing uses.
 
 mod catch;
+mod cue;
 mod pursuit;
 
 pub use catch::{Catch, CatchConfig};
+pub use cue::{Cue, CueConfig};
 pub use pursuit::{Pursuit, PursuitConfig};
 
 /// Fills the rectangle `[row, row + h) x [col, col + w)` of a `width`-wide plane with
