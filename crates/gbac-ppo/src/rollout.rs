@@ -32,10 +32,10 @@ pub struct Rollout {
     pub locations: Vec<[f32; 2]>,
     /// Their log-probabilities.
     pub location_log_probs: Vec<f32>,
-    /// `[T, N]`: the frame after this step starts a new episode, so the location chosen
-    /// here is never glimpsed (the new episode's first frame is glimpsed at the centre) and
-    /// the location loss leaves it out. Set by [`Rollout::finish`].
-    pub next_starts: Vec<bool>,
+    /// `[N]`: the start flags of the frames after the last step (set by
+    /// [`Rollout::finish`]); with `starts` they say which steps are followed by a start
+    /// ([`Rollout::next_start`]).
+    pub last_starts: Vec<bool>,
     /// The recurrent state before the first step.
     pub initial_state: RecurrentState,
     /// Sequences each env's steps are cut into for minibatches (1: whole envs).
@@ -118,7 +118,7 @@ impl Rollout {
             glimpse_locations: Vec::new(),
             locations: Vec::new(),
             location_log_probs: Vec::new(),
-            next_starts: Vec::new(),
+            last_starts: Vec::new(),
             initial_state,
             chunks,
             chunk_states: Vec::new(),
@@ -157,16 +157,25 @@ impl Rollout {
     }
 
     /// Ends the rollout: `last_starts` are the start flags of the frames after its last
-    /// step, which fill [`next_starts`](Self::next_starts).
+    /// step.
     ///
     /// # Panics
     /// If `last_starts` does not have one flag per env.
     pub fn finish(&mut self, last_starts: &[bool]) {
         assert_eq!(last_starts.len(), self.num_envs, "one start flag per env");
-        self.next_starts.clear();
-        self.next_starts
-            .extend_from_slice(&self.starts[self.num_envs.min(self.starts.len())..]);
-        self.next_starts.extend_from_slice(last_starts);
+        self.last_starts = last_starts.to_vec();
+    }
+
+    /// Whether the frame after `step` of `env` starts a new episode, so that the location
+    /// chosen at that step is never glimpsed (the new episode's first frame is glimpsed at
+    /// the centre) and the location loss leaves it out. Past the last step it reads
+    /// [`last_starts`](Self::last_starts) (false before [`finish`](Self::finish)).
+    pub fn next_start(&self, step: usize, env: usize) -> bool {
+        if step + 1 < self.num_steps {
+            self.starts[(step + 1) * self.num_envs + env]
+        } else {
+            self.last_starts.get(env).copied().unwrap_or(false)
+        }
     }
 
     /// Sequences in the rollout, `N * chunks`.
@@ -229,9 +238,9 @@ impl Rollout {
             location_mask: if self.locations.is_empty() {
                 Vec::new()
             } else {
-                gather(&self.next_starts, n, 1, len, &pairs)
-                    .into_iter()
-                    .map(|s| if s { 0.0 } else { 1.0 })
+                (0..len)
+                    .flat_map(|t| pairs.iter().map(move |&(start, e)| (start + t, e)))
+                    .map(|(step, e)| if self.next_start(step, e) { 0.0 } else { 1.0 })
                     .collect()
             },
             values: gather(&self.values, n, 1, len, &pairs),

@@ -225,9 +225,12 @@ fn locations_chosen_before_an_episode_start_leave_the_location_loss() {
     let mut r = rollout(&m, 4, 16);
     // The flags of the frames after each step: the next step's start flags, then the last.
     r.finish(&[false, true, false, false]);
-    assert_eq!(r.next_starts.len(), 64);
-    assert!(r.next_starts[..60].iter().all(|s| !s), "only t = 0 starts");
-    assert_eq!(&r.next_starts[60..], &[false, true, false, false]);
+    assert!(
+        (0..15).all(|t| (0..4).all(|e| !r.next_start(t, e))),
+        "only t = 0 starts"
+    );
+    let last: Vec<bool> = (0..4).map(|e| r.next_start(15, e)).collect();
+    assert_eq!(last, [false, true, false, false]);
     let run = |r: &Rollout| {
         let mut opt = Optimizers::new(&m, &cfg);
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
@@ -240,7 +243,9 @@ fn locations_chosen_before_an_episode_start_leave_the_location_loss() {
         stats.loc_used_frac
     );
 
-    r.next_starts = vec![true; 64];
+    // Every frame starts an episode, the ones after the rollout too.
+    r.starts = vec![true; 64];
+    r.finish(&[true; 4]);
     let (after, stats) = run(&r);
     assert_eq!((stats.loc_used_frac, stats.loc_loss), (0.0, 0.0));
     assert_eq!(stats.grad_norm_location, 0.0);
