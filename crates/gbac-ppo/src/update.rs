@@ -130,37 +130,66 @@ fn normalise(values: &[f32]) -> Vec<f32> {
         .collect()
 }
 
-/// `max(-A r, -A clip(r))`, averaged; also returns host `(approx_kl, clipfrac)`.
+/// The samples a loss term averages over: 0/1 per sample, on the host and as a tensor.
+struct Mask {
+    host: Vec<f32>,
+    tensor: Tensor<1>,
+    used: usize,
+}
+
+impl Mask {
+    fn new(host: &[f32], device: &Device) -> Self {
+        Self {
+            host: host.to_vec(),
+            tensor: tensor(host, device),
+            used: host.iter().filter(|&&v| v > 0.0).count(),
+        }
+    }
+
+    fn uses(&self, i: usize) -> bool {
+        self.host[i] > 0.0
+    }
+
+    /// Mean of `t` over the used samples (0 when there are none).
+    fn mean(&self, t: Tensor<1>) -> Tensor<1> {
+        t.mul(self.tensor.clone())
+            .sum()
+            .div_scalar(self.used.max(1) as f64)
+    }
+
+    fn used_fraction(&self) -> f64 {
+        self.used as f64 / self.host.len().max(1) as f64
+    }
+}
+
+/// Mean of `t` over `mask`'s samples, or over all of them.
+fn mean_over(t: Tensor<1>, mask: Option<&Mask>) -> Tensor<1> {
+    match mask {
+        Some(m) => m.mean(t),
+        None => t.mean(),
+    }
+}
+
+/// `max(-A r, -A clip(r))`, averaged over the samples `mask` uses (all without one); also
+/// returns host `(approx_kl, clipfrac)` over the same samples.
 fn clipped_surrogate(
     logratio: Tensor<1>,
     advantages: &Tensor<1>,
     clip: f64,
-) -> (Tensor<1>, f64, f64) {
-    masked_clipped_surrogate(logratio, advantages, clip, None)
-}
-
-/// [`clipped_surrogate`] over the samples where `mask` (host `[n]`, 0 or 1) is 1: the mean
-/// and the statistics are taken over those only (0 when there are none).
-fn masked_clipped_surrogate(
-    logratio: Tensor<1>,
-    advantages: &Tensor<1>,
-    clip: f64,
-    mask: Option<(&[f32], &Tensor<1>)>,
+    mask: Option<&Mask>,
 ) -> (Tensor<1>, f64, f64) {
     let lr = host(&logratio.clone().detach());
-    let used = |i: usize| mask.is_none_or(|(m, _)| m[i] > 0.0);
-    let n = (0..lr.len()).filter(|&i| used(i)).count().max(1) as f64;
-    let kl = lr
+    let used: Vec<f64> = lr
         .iter()
         .enumerate()
-        .filter(|&(i, _)| used(i))
-        .map(|(_, &l)| (f64::from(l).exp() - 1.0) - f64::from(l))
-        .sum::<f64>()
-        / n;
-    let clipfrac = lr
+        .filter(|&(i, _)| mask.is_none_or(|m| m.uses(i)))
+        .map(|(_, &l)| f64::from(l))
+        .collect();
+    let n = used.len().max(1) as f64;
+    let kl = used.iter().map(|&l| (l.exp() - 1.0) - l).sum::<f64>() / n;
+    let clipfrac = used
         .iter()
-        .enumerate()
-        .filter(|&(i, &l)| used(i) && (f64::from(l).exp() - 1.0).abs() > clip)
+        .filter(|&&l| (l.exp() - 1.0).abs() > clip)
         .count() as f64
         / n;
     let ratio = logratio.exp();
@@ -169,12 +198,7 @@ fn masked_clipped_surrogate(
         .clamp(1.0 - clip, 1.0 + clip)
         .mul(advantages.clone())
         .neg();
-    let per_sample = a.max_pair(b);
-    let loss = match mask {
-        None => per_sample.mean(),
-        Some((_, m)) => per_sample.mul(m.clone()).sum().div_scalar(n),
-    };
-    (loss, kl, clipfrac)
+    (mean_over(a.max_pair(b), mask), kl, clipfrac)
 }
 
 /// Run the update's epochs over `rollout`; returns the trained model and the mean stats.
@@ -215,27 +239,18 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
             let adv = tensor(&adv, &device);
 
             let logratio = eval.action_log_probs.sub(tensor(&mb.log_probs, &device));
-            let (pg_loss, kl, clipfrac) = clipped_surrogate(logratio, &adv, config.clip_coef);
+            let (pg_loss, kl, clipfrac) = clipped_surrogate(logratio, &adv, config.clip_coef, None);
 
             let mut loss = pg_loss.clone();
             let (mut loc_loss_v, mut loc_kl, mut loc_clipfrac, mut loc_entropy) =
                 (0.0, 0.0, 0.0, 0.0);
             // A location chosen on an episode's last step is never glimpsed (the next frame
-            // starts an episode, glimpsed at the centre): it leaves the location loss, whose
-            // advantage would be noise. The paper code's quirk keeps every sample.
+            // starts an episode, glimpsed at the centre): it leaves the location terms, whose
+            // advantage would be noise for it. The paper code's quirk keeps every sample.
             let quirk = config.quirks.minibatch_mean_location_ratio;
-            let loc_mask = (!quirk && !mb.location_mask.is_empty()).then(|| {
-                (
-                    mb.location_mask.as_slice(),
-                    tensor(&mb.location_mask, &device),
-                )
-            });
-            if let Some((m, _)) = &loc_mask {
-                used_frac += m.iter().map(|&v| f64::from(v)).sum::<f64>() / m.len() as f64;
-            } else {
-                used_frac += 1.0;
-            }
-            let mask_ref = loc_mask.as_ref().map(|(m, t)| (*m, t));
+            let loc_mask = (!quirk && !mb.location_mask.is_empty())
+                .then(|| Mask::new(&mb.location_mask, &device));
+            used_frac += loc_mask.as_ref().map_or(1.0, Mask::used_fraction);
             if let Some(llp) = eval.location_log_probs {
                 let loc_logratio = llp.sub(tensor(&mb.location_log_probs, &device));
                 let loc_logratio = if quirk {
@@ -246,19 +261,13 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
                     loc_logratio
                 };
                 let (loc_loss, k, c) =
-                    masked_clipped_surrogate(loc_logratio, &adv, config.loc_clip_coef, mask_ref);
+                    clipped_surrogate(loc_logratio, &adv, config.loc_clip_coef, loc_mask.as_ref());
                 loc_loss_v = f64::from(loc_loss.clone().into_scalar::<f32>());
                 (loc_kl, loc_clipfrac) = (k, c);
                 loss = loss.add(loc_loss);
             }
             if let Some(h) = eval.location_entropy {
-                let h = match mask_ref {
-                    Some((m, t)) => {
-                        let used = m.iter().filter(|&&v| v > 0.0).count().max(1);
-                        h.mul(t.clone()).sum().div_scalar(used as f64)
-                    }
-                    None => h.mean(),
-                };
+                let h = mean_over(h, loc_mask.as_ref());
                 loc_entropy = f64::from(h.clone().into_scalar::<f32>());
                 if config.loc_ent_coef > 0.0 {
                     loss = loss.sub(h.mul_scalar(config.loc_ent_coef));
@@ -373,7 +382,7 @@ mod tests {
         // max(-A r, -A clip) = max(0.6065, 0.8) = 0.8).
         let logratio = tensor(&[0.5, -0.5], &device);
         let adv = tensor(&[1.0, -1.0], &device);
-        let (loss, kl, clipfrac) = clipped_surrogate(logratio, &adv, 0.2);
+        let (loss, kl, clipfrac) = clipped_surrogate(logratio, &adv, 0.2, None);
         let l: f32 = loss.into_scalar();
         let want = (-(1.2f64) + 0.8) / 2.0;
         assert!((f64::from(l) - want).abs() < 1e-6, "{l} vs {want}");
@@ -388,16 +397,18 @@ mod tests {
         // Ratios 1 (log 0): per-sample loss -A. Samples 0 and 2 used: mean of -1 and -3.
         let logratio = tensor(&[0.0, 0.0, 0.0, 0.0], &device);
         let adv = tensor(&[1.0, 2.0, 3.0, 4.0], &device);
-        let mask = [1.0, 0.0, 1.0, 0.0];
-        let m = tensor(&mask, &device);
-        let (loss, kl, clipfrac) =
-            masked_clipped_surrogate(logratio.clone(), &adv, 0.2, Some((&mask, &m)));
+        let mask = Mask::new(&[1.0, 0.0, 1.0, 0.0], &device);
+        assert_eq!(mask.used_fraction(), 0.5);
+        let (loss, kl, clipfrac) = clipped_surrogate(logratio.clone(), &adv, 0.2, Some(&mask));
         assert_eq!(loss.into_scalar::<f32>(), -2.0);
         assert_eq!((kl, clipfrac), (0.0, 0.0));
+        // The statistics count the used samples only: one clipped ratio of two used.
+        let mixed = tensor(&[0.5, 0.0, 0.0, 0.5], &device);
+        let (_, _, clipfrac) = clipped_surrogate(mixed, &adv, 0.2, Some(&mask));
+        assert_eq!(clipfrac, 0.5);
         // Nothing used: a zero loss, not a NaN.
-        let none = [0.0; 4];
-        let z = tensor(&none, &device);
-        let (loss, _, _) = masked_clipped_surrogate(logratio, &adv, 0.2, Some((&none, &z)));
+        let none = Mask::new(&[0.0; 4], &device);
+        let (loss, _, _) = clipped_surrogate(logratio, &adv, 0.2, Some(&none));
         assert_eq!(loss.into_scalar::<f32>(), 0.0);
     }
 }
