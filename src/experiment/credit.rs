@@ -21,15 +21,16 @@
 
 use gbac_envs::native::{Catch, CatchConfig, Cue, CueConfig};
 use gbac_envs::wrappers::EpisodeStatistics;
-use gbac_envs::{Env, ThreadedVecEnv, VecEnv};
+use gbac_envs::{Env, ThreadedVecEnv};
 use gbac_glimpse::{FrameShape, PatchBox, Retina, RetinaConfig};
-use gbac_networks::{ActMode, ActionSpec, Agent, Frames, Gbac, GbacConfig, PpoRandomConfig};
+use gbac_networks::{ActMode, ActionSpec, Agent, Gbac, GbacConfig, PpoRandomConfig};
 use gbac_ppo::{ProgressMode, Rollout, TrainConfig, Trainer};
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 use serde::Serialize;
 
 use super::Result;
+use super::eval::play_episodes;
 
 /// The task of a credit run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
@@ -324,34 +325,9 @@ fn seen_fraction(task: Task, retina: &Retina, width: usize, r: &Rollout) -> (f64
 /// Mean return of `episodes` test episodes of `model` on `task` (8 envs, seeds apart from
 /// training's), with actions and locations chosen by `mode`.
 fn test<A: Agent>(task: Task, model: &A, episodes: usize, mode: ActMode, seed: u64) -> Result<f64> {
-    let n = 8;
-    let mut envs = task.envs(n)?;
+    let mut envs = task.envs(8)?;
     let test_seed = seed.wrapping_add(1_000_003);
-    envs.reset(test_seed)?;
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(test_seed);
-    let mut starts = vec![true; n];
-    let mut state = model.initial_state(n);
-    let mut returns = Vec::with_capacity(episodes);
-    while returns.len() < episodes {
-        let act = model.act(
-            Frames::U8(envs.observations()),
-            &starts,
-            &state,
-            mode,
-            &mut rng,
-        )?;
-        let step = envs.step(&act.actions)?;
-        returns.extend(
-            step.infos
-                .iter()
-                .filter_map(|i| i.episode.map(|e| e.episode_return)),
-        );
-        for (i, s) in starts.iter_mut().enumerate() {
-            *s = step.done(i);
-        }
-        state = act.state;
-    }
-    returns.truncate(episodes);
+    let returns = play_episodes(model, &mut envs, episodes, test_seed, mode, None, |_| {})?;
     Ok(returns.iter().sum::<f64>() / returns.len() as f64)
 }
 

@@ -3,8 +3,9 @@
 use std::path::Path;
 use std::time::Instant;
 
+use gbac_envs::VecEnv;
 use gbac_envs::wrappers::{ObservationNormalizer, RunningMeanStd};
-use gbac_networks::{ActMode, Agent, Frames};
+use gbac_networks::{Act, ActMode, Agent, Frames};
 use gbac_ppo::{Checkpoint, RunDir, load_model_bytes};
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
@@ -167,6 +168,71 @@ pub(super) fn evaluate(exp: &Experiment, dir: &Path) -> Result<Results> {
 /// Longest test episode recorded for the heatmap and the GIF.
 const RECORD_STEPS: usize = 4000;
 
+/// What [`play_episodes`] reports as it plays.
+pub(crate) enum TestEvent<'a> {
+    /// The model acted on the current frames: env 0's frame, what it chose, and how many
+    /// episodes are done so far.
+    Acted {
+        frame: &'a [u8],
+        act: &'a Act,
+        episodes_done: usize,
+    },
+    /// An episode of env `env` finished.
+    Finished { env: usize },
+}
+
+/// Plays `episodes` test episodes of `model` on `envs`, reset and sampled with `seed`,
+/// choosing actions and locations by `mode`; with `norm`, frames are normalised with frozen
+/// statistics. Returns the episodes' returns in the order they finished; `on` hears of
+/// every step and finished episode. The stepping loop of every test protocol.
+pub(crate) fn play_episodes<A: Agent, V: VecEnv>(
+    model: &A,
+    envs: &mut V,
+    episodes: usize,
+    seed: u64,
+    mode: ActMode,
+    mut norm: Option<ObservationNormalizer>,
+    mut on: impl FnMut(TestEvent<'_>),
+) -> Result<Vec<f64>> {
+    let n = envs.num_envs();
+    let frame_len = envs.observation_spec().len();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    envs.reset(seed)?;
+    let mut starts = vec![true; n];
+    let mut state = model.initial_state(n);
+    let mut returns = Vec::with_capacity(episodes);
+    let mut normalised = vec![0.0f32; if norm.is_some() { n * frame_len } else { 0 }];
+    while returns.len() < episodes {
+        let frames = match &mut norm {
+            Some(norm) => {
+                norm.normalize(envs.observations(), n, false, &mut normalised);
+                Frames::F32(&normalised)
+            }
+            None => Frames::U8(envs.observations()),
+        };
+        let act = model.act(frames, &starts, &state, mode, &mut rng)?;
+        on(TestEvent::Acted {
+            frame: &envs.observations()[..frame_len],
+            act: &act,
+            episodes_done: returns.len(),
+        });
+        let step = envs.step(&act.actions)?;
+        for (i, info) in step.infos.iter().enumerate() {
+            if let Some(e) = info.episode {
+                if returns.len() < episodes {
+                    returns.push(e.episode_return);
+                }
+                on(TestEvent::Finished { env: i });
+            }
+        }
+        for (i, s) in starts.iter_mut().enumerate() {
+            *s = step.done(i);
+        }
+        state = act.state;
+    }
+    Ok(returns)
+}
+
 /// Plays test episodes until `exp.eval_episodes` are done; records env 0's first one.
 /// With `norm`, frames are normalised with the training run's frozen statistics.
 fn play<A: Agent>(
@@ -176,59 +242,41 @@ fn play<A: Agent>(
 ) -> Result<(Vec<f64>, Recording)> {
     let n = exp.train.num_envs.min(exp.eval_episodes).max(1);
     let mut envs = exp.make_envs(n)?;
-    let seed = exp.train.seed.wrapping_add(1_000_003);
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-    envs.reset(seed)?;
-    let frame = envs.observation_spec();
-    let mut starts = vec![true; n];
-    let mut state = model.initial_state(n);
-    let mut returns = Vec::with_capacity(exp.eval_episodes);
-    let mut recording = Recording::new(exp.game.frame(exp.resize), frame.channels);
+    let channels = envs.observation_spec().channels;
+    let mut recording = Recording::new(exp.game.frame(exp.resize), channels);
     let mut recording_done = false;
-    let mut norm = norm;
-    let mut normalised = vec![0.0f32; if norm.is_some() { n * frame.len() } else { 0 }];
     let started = Instant::now();
     let mut last_print = Instant::now();
-    while returns.len() < exp.eval_episodes {
-        let frames = match &mut norm {
-            Some(norm) => {
-                norm.normalize(envs.observations(), n, false, &mut normalised);
-                Frames::F32(&normalised)
-            }
-            None => Frames::U8(envs.observations()),
-        };
-        let act = model.act(frames, &starts, &state, ActMode::Sample, &mut rng)?;
-        if !recording_done {
-            let location = act.glimpse_locations.as_ref().map(|l| l[0]);
-            recording.push(&envs.observations()[..frame.len()], location);
-        }
-        let step = envs.step(&act.actions)?;
-        for (i, info) in step.infos.iter().enumerate() {
-            if let Some(e) = info.episode {
-                if returns.len() < exp.eval_episodes {
-                    returns.push(e.episode_return);
+    let seed = exp.train.seed.wrapping_add(1_000_003);
+    let returns = play_episodes(
+        model,
+        &mut envs,
+        exp.eval_episodes,
+        seed,
+        ActMode::Sample,
+        norm,
+        |event| match event {
+            TestEvent::Acted {
+                frame,
+                act,
+                episodes_done,
+            } => {
+                if !recording_done {
+                    let location = act.glimpse_locations.as_ref().map(|l| l[0]);
+                    recording.push(frame, location);
+                    recording_done = recording.len() >= RECORD_STEPS;
                 }
-                if i == 0 {
-                    recording_done = true;
+                if last_print.elapsed().as_secs() >= 10 {
+                    last_print = Instant::now();
+                    println!(
+                        "test: {episodes_done}/{} episodes, {:.0} s",
+                        exp.eval_episodes,
+                        started.elapsed().as_secs_f64()
+                    );
                 }
             }
-        }
-        if recording.len() >= RECORD_STEPS {
-            recording_done = true;
-        }
-        for (i, s) in starts.iter_mut().enumerate() {
-            *s = step.done(i);
-        }
-        state = act.state;
-        if last_print.elapsed().as_secs() >= 10 {
-            last_print = Instant::now();
-            println!(
-                "test: {}/{} episodes, {:.0} s",
-                returns.len(),
-                exp.eval_episodes,
-                started.elapsed().as_secs_f64()
-            );
-        }
-    }
+            TestEvent::Finished { env } => recording_done |= env == 0,
+        },
+    )?;
     Ok((returns, recording))
 }
