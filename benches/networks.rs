@@ -1,8 +1,11 @@
-//! Speed of GBAC 3p x 40 and PPO+LSTM (full frame): the rollout step for 8 envs and a
+//! Speed of GBAC 3p x 40, PPO+LSTM (full frame) and PPO (4 x 84 x 84): the rollout step for 8 envs and a
 //! training minibatch (2 envs x 128 steps: forward, PPO-style loss, backward, Adam), on the
 //! default device (burn-flex).
 //!
-//! `cargo bench --bench networks` prints criterion's figures, then the four timings, where a
+//! Each model runs twice in the same run: with gbac's fused ops (the default) and on burn's
+//! plain ops (`plain`), so the speed-up is a ratio from one run.
+//!
+//! `cargo bench --bench networks` prints criterion's figures, then the timings, where a
 //! GBAC minibatch's time goes, and the projected PPO compute rate of the paper's Atari setting
 //! (8 envs x 128 steps, 4 minibatches x 4 epochs): `1024 / (128 * rollout + 16 * minibatch)`
 //! env-steps/s.
@@ -21,7 +24,9 @@ use burn::tensor::{Device, Tensor, TensorData};
 use criterion::Criterion;
 use gbac::device::default_device;
 use gbac::networks::lstm::LstmState;
-use gbac::networks::{ActMode, Agent, Evaluation, Frames, GbacConfig, PpoLstmConfig};
+use gbac::networks::{
+    ActMode, ActionSpec, Agent, Evaluation, Frames, GbacConfig, PpoConfig, PpoLstmConfig, fused,
+};
 use gbac::ppo::{Minibatch, Rollout};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
@@ -151,11 +156,11 @@ fn bench_model<A: Agent + Clone>(c: &mut Criterion, name: &str, model: A) {
 }
 
 /// Where a GBAC minibatch's forward + backward time goes, part by part.
-fn bench_gbac_parts(c: &mut Criterion) {
+fn bench_gbac_parts(c: &mut Criterion, suffix: &str) {
     let device = default_device().autodiff();
     let model = GbacConfig::atari(6).init(&device).unwrap();
     let n = MB_ENVS * MB_STEPS;
-    let mut group = c.benchmark_group("networks/gbac parts");
+    let mut group = c.benchmark_group(format!("networks/gbac parts{suffix}"));
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
     let frames: Vec<u8> = (0..n * 210 * 160)
         .map(|_| rng.random::<u8>() & 0x3f)
@@ -167,7 +172,7 @@ fn bench_gbac_parts(c: &mut Criterion) {
     let mut glimpses = vec![0.0f32; retina.output_len(n)];
     group.bench_function("retina, 256 glimpses", |b| {
         b.iter_custom(|iters| {
-            timed("part retina", iters, || {
+            timed(&format!("part retina{suffix}"), iters, || {
                 retina
                     .par_extract_into(&frames, &locations, &mut glimpses)
                     .unwrap()
@@ -176,7 +181,7 @@ fn bench_gbac_parts(c: &mut Criterion) {
     });
     group.bench_function("glimpse CNN fwd + bwd", |b| {
         b.iter_custom(|iters| {
-            timed("part cnn", iters, || {
+            timed(&format!("part cnn{suffix}"), iters, || {
                 let k = model
                     .glimpse
                     .forward_host(Frames::F32(&glimpses), [n, 3, 40, 40], &device);
@@ -198,20 +203,20 @@ fn bench_gbac_parts(c: &mut Criterion) {
         let (h, _) = lstm.sequence(
             input,
             LstmState::zeros(MB_ENVS, 128, &device),
-            &vec![None; MB_STEPS],
+            &[false; MB_ENVS * MB_STEPS],
         );
         h.sum().backward()
     };
     group.bench_function("action LSTM 128 steps fwd + bwd", |b| {
         b.iter_custom(|iters| {
-            timed("part action lstm", iters, || {
+            timed(&format!("part action lstm{suffix}"), iters, || {
                 black_box(lstm_run(&model.action_lstm, 384));
             })
         })
     });
     group.bench_function("location LSTM 128 steps fwd + bwd", |b| {
         b.iter_custom(|iters| {
-            timed("part location lstm", iters, || {
+            timed(&format!("part location lstm{suffix}"), iters, || {
                 black_box(lstm_run(&model.location.lstm, 640));
             })
         })
@@ -234,20 +239,37 @@ fn fmt_ms(v: Option<f64>) -> String {
     v.map_or("-".into(), |v| format!("{v:.2}"))
 }
 
+/// The models, by name, and whether each runs with the fused ops (`plain`: burn ops only).
+const MODELS: [&str; 6] = [
+    "gbac 3p x 40",
+    "gbac 3p x 40 plain",
+    "ppo-lstm 210x160",
+    "ppo-lstm 210x160 plain",
+    "ppo 4x84x84",
+    "ppo 4x84x84 plain",
+];
+
 fn main() {
     let mut c = support::criterion();
     let device = default_device().autodiff();
-    bench_model(
-        &mut c,
-        "gbac 3p x 40",
-        GbacConfig::atari(6).init(&device).unwrap(),
-    );
-    bench_model(
-        &mut c,
-        "ppo-lstm 210x160",
-        PpoLstmConfig::atari(6).init(&device).unwrap(),
-    );
-    bench_gbac_parts(&mut c);
+    for name in MODELS {
+        // Fused ops on or off for this model's whole group (criterion runs each benchmark
+        // as it is declared), so both paths are measured in this one run.
+        let plain = name.ends_with(" plain");
+        fused::set_enabled(!plain);
+        if name.starts_with("gbac") {
+            bench_model(&mut c, name, GbacConfig::atari(6).init(&device).unwrap());
+        } else if name.starts_with("ppo-lstm") {
+            bench_model(&mut c, name, PpoLstmConfig::atari(6).init(&device).unwrap());
+        } else {
+            let config = PpoConfig::new(4, 84, 84, ActionSpec::Discrete(6));
+            bench_model(&mut c, name, config.init(&device).unwrap());
+        }
+        if name.starts_with("gbac") {
+            bench_gbac_parts(&mut c, if plain { " plain" } else { "" });
+        }
+    }
+    fused::set_enabled(true);
     c.final_summary();
 
     println!(
@@ -258,7 +280,7 @@ fn main() {
         "| model | rollout step, 8 envs | minibatch 2x128 fwd+bwd+Adam | of which fwd+bwd | projected env-steps/s |"
     );
     println!("|---|---|---|---|---|");
-    for name in ["gbac 3p x 40", "ppo-lstm 210x160"] {
+    for name in MODELS {
         let (r, m, fb) = (
             ms(&format!("{name} rollout")),
             ms(&format!("{name} minibatch")),
@@ -272,15 +294,35 @@ fn main() {
             projected(r, m)
         );
     }
-    println!(
-        "\nGBAC minibatch, part by part (ms): retina {} | glimpse CNN fwd+bwd {} | action LSTM {} | location LSTM {} | Adam (minibatch - fwd+bwd) {}",
-        fmt_ms(ms("part retina")),
-        fmt_ms(ms("part cnn")),
-        fmt_ms(ms("part action lstm")),
-        fmt_ms(ms("part location lstm")),
-        match (ms("gbac 3p x 40 minibatch"), ms("gbac 3p x 40 fwd+bwd")) {
-            (Some(a), Some(b)) => format!("{:.2}", a - b),
+    for (path, suffix) in [("fused", ""), ("plain", " plain")] {
+        println!(
+            "\nGBAC minibatch, part by part, {path} (ms): retina {} | glimpse CNN fwd+bwd {} | action LSTM {} | location LSTM {} | Adam (minibatch - fwd+bwd) {}",
+            fmt_ms(ms(&format!("part retina{suffix}"))),
+            fmt_ms(ms(&format!("part cnn{suffix}"))),
+            fmt_ms(ms(&format!("part action lstm{suffix}"))),
+            fmt_ms(ms(&format!("part location lstm{suffix}"))),
+            match (
+                ms(&format!("gbac 3p x 40{suffix} minibatch")),
+                ms(&format!("gbac 3p x 40{suffix} fwd+bwd"))
+            ) {
+                (Some(a), Some(b)) => format!("{:.2}", a - b),
+                _ => "-".into(),
+            }
+        );
+    }
+    println!("\nfused over plain, same run (time ratio plain / fused):");
+    for base in ["gbac 3p x 40", "ppo-lstm 210x160", "ppo 4x84x84"] {
+        let ratio = |what: &str| match (
+            ms(&format!("{base} plain {what}")),
+            ms(&format!("{base} {what}")),
+        ) {
+            (Some(p), Some(f)) => format!("{:.2}x", p / f),
             _ => "-".into(),
-        }
-    );
+        };
+        println!(
+            "| {base} | rollout {} | minibatch {} |",
+            ratio("rollout"),
+            ratio("minibatch")
+        );
+    }
 }

@@ -12,7 +12,7 @@ use rand::{Rng, RngExt};
 use crate::NetworkError;
 use crate::agent::{
     Act, ActMode, ActionSpec, Agent, Evaluation, Frames, RecurrentState, SequenceBatch, check_len,
-    device_of, keep_mask,
+    device_of,
 };
 use crate::cnn::{Cnn, CnnConfig, ConvLayer, frame_conv_layout, glimpse_conv_layout};
 use crate::gbac::glimpse_features;
@@ -63,8 +63,7 @@ impl RecurrentCore {
         state: &RecurrentState,
     ) -> Result<LstmState, NetworkError> {
         check_len("state.lstm", state.lstm.len(), 1)?;
-        let keep = keep_mask(dones, &device_of(&self.heads.critic));
-        Ok(self.lstm.step(features, state.lstm[0].clone(), keep))
+        Ok(self.lstm.step(features, state.lstm[0].clone(), dones))
     }
 
     fn act<R: Rng + ?Sized>(
@@ -108,10 +107,9 @@ impl RecurrentCore {
     ) -> Result<Evaluation, NetworkError> {
         check_len("dones", batch.dones.len(), batch.len())?;
         check_len("initial_state.lstm", batch.initial_state.lstm.len(), 1)?;
-        let keep = batch.keep_masks(&device_of(&self.heads.critic));
         let (h, _) = self
             .lstm
-            .sequence(features, batch.initial_state.lstm[0].clone(), &keep);
+            .sequence(features, batch.initial_state.lstm[0].clone(), batch.dones);
         let (action_log_probs, action_entropy, values) = self.heads.evaluate(h, batch.actions)?;
         Ok(Evaluation {
             action_log_probs,

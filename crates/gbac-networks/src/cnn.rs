@@ -222,15 +222,36 @@ pub struct Cnn {
 /// The patches a valid-padded convolution reads, one row per output position:
 /// `[N * OH * OW, C * KH * KW]` (row `(n, oy, ox)`, column `(c, ky, kx)`, the order of a
 /// conv weight's `[out, in, kh, kw]` flattened). `u8` pixels are scaled by 1/255.
-fn im2col(
+pub(crate) fn im2col(
     images: Frames<'_>,
     shape: [usize; 4],
     kernel: [usize; 2],
     stride: [usize; 2],
 ) -> (Vec<f32>, [usize; 2]) {
+    let mut out = Vec::new();
+    let hw = im2col_into(images, shape, kernel, stride, &mut out);
+    (out, hw)
+}
+
+/// [`im2col`] into `out` (cleared first), so a caller can reuse a buffer.
+pub(crate) fn im2col_into(
+    images: Frames<'_>,
+    shape: [usize; 4],
+    kernel: [usize; 2],
+    stride: [usize; 2],
+    out: &mut Vec<f32>,
+) -> [usize; 2] {
+    out.clear();
     match images {
-        Frames::U8(v) => im2col_of(v, |p| f32::from(p) * (1.0 / 255.0), shape, kernel, stride),
-        Frames::F32(v) => im2col_of(v, |x| x, shape, kernel, stride),
+        Frames::U8(v) => im2col_of(
+            v,
+            |p| f32::from(p) * (1.0 / 255.0),
+            shape,
+            kernel,
+            stride,
+            out,
+        ),
+        Frames::F32(v) => im2col_of(v, |x| x, shape, kernel, stride, out),
     }
 }
 
@@ -241,10 +262,11 @@ fn im2col_of<T: Copy>(
     [n, c, h, w]: [usize; 4],
     [kh, kw]: [usize; 2],
     [sh, sw]: [usize; 2],
-) -> (Vec<f32>, [usize; 2]) {
+    out: &mut Vec<f32>,
+) -> [usize; 2] {
     let (oh, ow) = ((h - kh) / sh + 1, (w - kw) / sw + 1);
     let cols = c * kh * kw;
-    let mut out = Vec::with_capacity(n * oh * ow * cols);
+    out.reserve(n * oh * ow * cols);
     for img in 0..n {
         for oy in 0..oh {
             for ox in 0..ow {
@@ -258,15 +280,64 @@ fn im2col_of<T: Copy>(
             }
         }
     }
-    (out, [oh, ow])
+    [oh, ow]
+}
+
+/// `relu(conv.forward(x))`, fused on burn-flex.
+fn conv_relu(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    #[cfg(feature = "flex")]
+    if let Some(y) = crate::fused::conv::conv_relu(conv, &x) {
+        return y;
+    }
+    relu(conv.forward(x))
+}
+
+/// The first layer on host images through burn ops: one matmul over the host patches.
+fn first_layer_reference(
+    first: &Conv2d,
+    images: Frames<'_>,
+    shape: [usize; 4],
+    device: &Device,
+) -> Tensor<4> {
+    let [out_c, in_c, kh, kw] = first.weight.dims();
+    let (patches, [oh, ow]) = im2col(images, shape, [kh, kw], first.stride);
+    let n = shape[0];
+    let patches = Tensor::<2>::from_data(
+        TensorData::new(patches, [n * oh * ow, in_c * kh * kw]),
+        device,
+    );
+    let weight = first
+        .weight
+        .val()
+        .reshape([out_c, in_c * kh * kw])
+        .transpose();
+    let mut y = patches.matmul(weight);
+    if let Some(b) = &first.bias {
+        y = y.add(b.val().reshape([1, out_c]));
+    }
+    relu(y).reshape([n, oh, ow, out_c]).permute([0, 3, 1, 2])
 }
 
 impl Cnn {
     /// Encode a batch.
     ///
+    /// On burn-flex each convolution (with its bias and ReLU) runs as one fused operation
+    /// with its own backward ([`crate::fused`]); elsewhere, or with fused ops off, this is
+    /// [`forward_reference`](Self::forward_reference).
+    ///
     /// # Shapes
     /// `[N, C, H, W] -> [N, d_output]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
+        let mut x = x;
+        for conv in &self.convs {
+            x = conv_relu(conv, x);
+        }
+        self.head(x)
+    }
+
+    /// [`forward`](Self::forward) through burn's own convolution: the reference the fused
+    /// path is tested against.
+    pub fn forward_reference(&self, x: Tensor<4>) -> Tensor<2> {
         let mut x = x;
         for conv in &self.convs {
             x = relu(conv.forward(x));
@@ -277,8 +348,9 @@ impl Cnn {
     /// Encode a batch of host images `[N, C, H, W]` (`shape`), on `device`.
     ///
     /// Same result as [`forward`](Self::forward) on the same values; faster, because the first
-    /// convolution, whose input needs no gradient, runs as one matmul over patches gathered
-    /// on the host (burn-flex's direct convolution is several times slower on these shapes).
+    /// convolution, whose input needs no gradient, reads patches gathered on the host and
+    /// skips its input's gradient. On burn-flex every layer is fused (see `forward`);
+    /// elsewhere the first layer is one burn matmul over the host patches.
     ///
     /// # Panics
     /// If `images` does not hold `shape`'s values.
@@ -287,6 +359,30 @@ impl Cnn {
         images: Frames<'_>,
         shape: [usize; 4],
         device: &Device,
+    ) -> Tensor<2> {
+        self.host(images, shape, device, true)
+    }
+
+    /// [`forward_host`](Self::forward_host) through plain burn ops only (the first layer as
+    /// one burn matmul over host patches, the others burn's convolution): the reference.
+    ///
+    /// # Panics
+    /// If `images` does not hold `shape`'s values.
+    pub fn forward_host_reference(
+        &self,
+        images: Frames<'_>,
+        shape: [usize; 4],
+        device: &Device,
+    ) -> Tensor<2> {
+        self.host(images, shape, device, false)
+    }
+
+    fn host(
+        &self,
+        images: Frames<'_>,
+        shape: [usize; 4],
+        device: &Device,
+        fused: bool,
     ) -> Tensor<2> {
         assert_eq!(
             images.len(),
@@ -300,25 +396,24 @@ impl Cnn {
             };
             return self.head(Tensor::from_data(TensorData::new(values, shape), device));
         };
-        let [out_c, in_c, kh, kw] = first.weight.dims();
-        let (patches, [oh, ow]) = im2col(images, shape, [kh, kw], first.stride);
-        let n = shape[0];
-        let patches = Tensor::<2>::from_data(
-            TensorData::new(patches, [n * oh * ow, in_c * kh * kw]),
-            device,
-        );
-        let weight = first
-            .weight
-            .val()
-            .reshape([out_c, in_c * kh * kw])
-            .transpose();
-        let mut y = patches.matmul(weight);
-        if let Some(b) = &first.bias {
-            y = y.add(b.val().reshape([1, out_c]));
-        }
-        let mut x = relu(y).reshape([n, oh, ow, out_c]).permute([0, 3, 1, 2]);
+        #[cfg(feature = "flex")]
+        let fast = if fused {
+            crate::fused::conv::conv_relu_host(first, images, shape)
+        } else {
+            None
+        };
+        #[cfg(not(feature = "flex"))]
+        let fast = None;
+        let mut x = match fast {
+            Some(x) => x,
+            None => first_layer_reference(first, images, shape, device),
+        };
         for conv in rest {
-            x = relu(conv.forward(x));
+            x = if fused {
+                conv_relu(conv, x)
+            } else {
+                relu(conv.forward(x))
+            };
         }
         self.head(x)
     }
@@ -379,7 +474,7 @@ mod tests {
                 .collect();
             let floats: Vec<f32> = pixels.iter().map(|&p| f32::from(p) / 255.0).collect();
             let want: Vec<f32> = cnn
-                .forward(Tensor::from_data(
+                .forward_reference(Tensor::from_data(
                     TensorData::new(floats.clone(), shape),
                     &device,
                 ))

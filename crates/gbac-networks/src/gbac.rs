@@ -22,7 +22,7 @@ use rand::Rng;
 use crate::NetworkError;
 use crate::agent::{
     Act, ActMode, ActionSpec, Agent, Evaluation, Frames, RecurrentState, SequenceBatch, check_len,
-    device_of, keep_mask, param_ids,
+    device_of, param_ids,
 };
 use crate::cnn::{Cnn, CnnConfig, glimpse_conv_layout};
 use crate::distributions::{TruncatedNormal, TruncatedNormalTensor};
@@ -295,7 +295,7 @@ impl Gbac {
     }
 
     /// The action path of one step: where each frame is glimpsed (centre on a start), the
-    /// glimpse features, the action LSTM's new state and the keep mask.
+    /// glimpse features and the action LSTM's new state.
     fn action_step(
         &self,
         frames: Frames<'_>,
@@ -312,16 +312,14 @@ impl Gbac {
             .zip(dones)
             .map(|(&l, &d)| if d { [0.0, 0.0] } else { l })
             .collect();
-        let keep = keep_mask(dones, &device);
         let k = glimpse_features(&self.retina, &self.glimpse, frames, &glimpse_at, &device)?;
         let action_state = self
             .action_lstm
-            .step(k.clone(), state.lstm[0].clone(), keep.clone());
+            .step(k.clone(), state.lstm[0].clone(), dones);
         Ok(ActionStep {
             glimpse_at,
             k,
             action_state,
-            keep,
         })
     }
 
@@ -336,11 +334,10 @@ impl Gbac {
             glimpse_at,
             k,
             action_state,
-            keep,
         } = self.action_step(frames, dones, state)?;
         let previous = locations_tensor(&glimpse_at, &self.device());
         let g = self.location.merge(k, previous);
-        let location_state = self.location.lstm.step(g, state.lstm[1].clone(), keep);
+        let location_state = self.location.lstm.step(g, state.lstm[1].clone(), dones);
         let mu = self
             .location
             .locate(location_state.h.clone(), self.config.detach_locator_input);
@@ -357,7 +354,6 @@ struct ActionStep {
     glimpse_at: Vec<[f32; 2]>,
     k: Tensor<2>,
     action_state: LstmState,
-    keep: Option<Tensor<2>>,
 }
 
 /// Glimpse features `[N, h_g]`: `frames` `[N, C, H, W]` glimpsed by `retina` at `locations`
@@ -492,7 +488,6 @@ impl Agent for Gbac {
         check_len("glimpse_locations", glimpse_at.len(), n)?;
         check_len("locations", chosen.len(), n)?;
         let device = self.device();
-        let keep = batch.keep_masks(&device);
 
         let k = glimpse_features(
             &self.retina,
@@ -503,7 +498,7 @@ impl Agent for Gbac {
         )?;
         let (h_action, _) =
             self.action_lstm
-                .sequence(k.clone(), batch.initial_state.lstm[0].clone(), &keep);
+                .sequence(k.clone(), batch.initial_state.lstm[0].clone(), batch.dones);
         let (action_log_probs, action_entropy, values) =
             self.heads.evaluate(h_action, batch.actions)?;
         let g = self
@@ -512,7 +507,7 @@ impl Agent for Gbac {
         let (h_location, _) =
             self.location
                 .lstm
-                .sequence(g, batch.initial_state.lstm[1].clone(), &keep);
+                .sequence(g, batch.initial_state.lstm[1].clone(), batch.dones);
         let mu = self
             .location
             .locate(h_location, self.config.detach_locator_input);

@@ -32,6 +32,7 @@ pub mod cnn;
 pub mod distributions;
 mod error;
 mod frames;
+pub mod fused;
 mod gbac;
 mod heads;
 pub mod init;

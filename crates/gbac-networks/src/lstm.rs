@@ -20,6 +20,7 @@ use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Tensor};
 use rand::Rng;
 
+use crate::agent::keep_mask;
 use crate::init::{UNIT_GAIN, linear};
 
 /// Configuration of a [`FusedLstm`].
@@ -149,55 +150,132 @@ impl FusedLstm {
         LstmState { h, c }
     }
 
-    /// One step on inputs `x` `[B, d_in]`; `keep` `[B, 1]` (`1 - done`) zeroes the state first.
-    pub fn step(&self, x: Tensor<2>, state: LstmState, keep: Option<Tensor<2>>) -> LstmState {
-        let state = match keep {
-            Some(k) => state.masked(k),
-            None => state,
-        };
-        self.cell(self.project(x), state)
+    /// One step on inputs `x` `[B, d_in]`; the state is zeroed first where `dones[b]`.
+    ///
+    /// # Panics
+    /// If `dones` does not have one flag per row of `x`.
+    pub fn step(&self, x: Tensor<2>, state: LstmState, dones: &[bool]) -> LstmState {
+        let (_, state) = self.sequence(x, state, dones);
+        state
     }
 
     /// Run `T` steps over time-major inputs `[T * B, d_in]` from `state`.
     ///
-    /// `keep[t]` is `1 - done` `[B, 1]` for step `t`, or `None` when no env starts an episode
-    /// there. Returns the hidden states of every step, time-major `[T * B, H]`, and the
-    /// final state.
+    /// `dones` are the `T * B` done flags, time-major: at a done step the state is zeroed
+    /// before the cell. Returns the hidden states of every step, time-major `[T * B, H]`, and
+    /// the final state.
+    ///
+    /// On burn-flex this runs the recurrence as one fused operation with its own backward
+    /// ([`crate::fused`]); elsewhere, or with fused ops off, it is
+    /// [`sequence_reference`](Self::sequence_reference). Both give the same outputs and
+    /// gradients to float rounding.
+    ///
+    /// ```
+    /// use burn::tensor::{Device, Tensor};
+    /// use gbac_networks::lstm::{LstmConfig, LstmState};
+    ///
+    /// let device = Device::flex();
+    /// let lstm = LstmConfig::new(3, 4).init(&device);
+    /// // 2 steps of 2 sequences; the second sequence starts an episode at step 1.
+    /// let x = Tensor::<2>::ones([4, 3], &device);
+    /// let (hs, last) = lstm.sequence(x, LstmState::zeros(2, 4, &device), &[false, false, false, true]);
+    /// assert_eq!(hs.dims(), [4, 4]);
+    /// assert_eq!(last.c.dims(), [2, 4]);
+    /// ```
     ///
     /// # Panics
-    /// If `x` does not have `keep.len() * B` rows.
+    /// If `x` does not have `dones.len()` rows, or `dones.len()` is not a multiple of `B`.
     pub fn sequence(
         &self,
         x: Tensor<2>,
         state: LstmState,
-        keep: &[Option<Tensor<2>>],
+        dones: &[bool],
     ) -> (Tensor<2>, LstmState) {
-        let steps = keep.len();
         let [rows, _] = x.dims();
         let [batch, _] = state.h.dims();
-        assert_eq!(
-            rows,
-            steps * batch,
-            "LSTM input has {rows} rows, expected {steps} x {batch}"
-        );
+        let steps = check_rows(rows, batch, dones);
         let projected = self.project(x);
+        #[cfg(feature = "flex")]
+        {
+            let dims = crate::fused::lstm::Dims {
+                steps,
+                batch,
+                hidden: self.d_hidden,
+            };
+            let weight = self.hidden.weight.val();
+            if let Some(out) =
+                crate::fused::lstm::sequence(dims, &projected, &weight, &state.h, &state.c, dones)
+            {
+                let hs = out.clone().narrow(0, 0, rows);
+                let h = out.clone().narrow(0, rows - batch, batch);
+                let c = out.narrow(0, rows, batch);
+                return (hs, LstmState { h, c });
+            }
+        }
+        self.recurrence_reference(projected, state, dones, steps, batch)
+    }
+
+    /// [`sequence`](Self::sequence) through plain burn ops, one cell per step: the reference
+    /// the fused path is tested against, and the path on every backend but burn-flex.
+    ///
+    /// # Panics
+    /// As [`sequence`](Self::sequence).
+    pub fn sequence_reference(
+        &self,
+        x: Tensor<2>,
+        state: LstmState,
+        dones: &[bool],
+    ) -> (Tensor<2>, LstmState) {
+        let [rows, _] = x.dims();
+        let [batch, _] = state.h.dims();
+        let steps = check_rows(rows, batch, dones);
+        let projected = self.project(x);
+        self.recurrence_reference(projected, state, dones, steps, batch)
+    }
+
+    fn recurrence_reference(
+        &self,
+        projected: Tensor<2>,
+        state: LstmState,
+        dones: &[bool],
+        steps: usize,
+        batch: usize,
+    ) -> (Tensor<2>, LstmState) {
+        let device = projected.device();
         let mut state = state;
         let mut outputs = Vec::with_capacity(steps);
-        for (t, k) in keep.iter().enumerate() {
-            if let Some(k) = k {
-                state = state.masked(k.clone());
+        for t in 0..steps {
+            if let Some(k) = keep_mask(&dones[t * batch..(t + 1) * batch], &device) {
+                state = state.masked(k);
             }
             state = self.cell(projected.clone().narrow(0, t * batch, batch), state);
             outputs.push(state.h.clone());
+        }
+        if outputs.is_empty() {
+            return (Tensor::zeros([0, self.d_hidden], &device), state);
         }
         (Tensor::cat(outputs, 0), state)
     }
 }
 
+/// The number of steps in `rows` time-major rows of `batch` sequences with `dones` flags.
+fn check_rows(rows: usize, batch: usize, dones: &[bool]) -> usize {
+    assert_eq!(
+        rows,
+        dones.len(),
+        "LSTM input has {rows} rows but {} done flags were given",
+        dones.len()
+    );
+    assert!(
+        batch > 0 && rows.is_multiple_of(batch),
+        "LSTM input has {rows} rows, not a multiple of the state's {batch} sequences"
+    );
+    rows / batch
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::agent::keep_mask;
 
     #[test]
     fn a_done_step_zeroes_the_state_before_the_cell() {
@@ -208,8 +286,8 @@ mod tests {
             h: Tensor::ones([1, 3], &device).mul_scalar(5.0),
             c: Tensor::ones([1, 3], &device).mul_scalar(5.0),
         };
-        let reset = lstm.step(x.clone(), big, keep_mask(&[true], &device));
-        let fresh = lstm.step(x, LstmState::zeros(1, 3, &device), None);
+        let reset = lstm.step(x.clone(), big, &[true]);
+        let fresh = lstm.step(x, LstmState::zeros(1, 3, &device), &[false]);
         assert_eq!(reset.h.into_data(), fresh.h.into_data());
     }
 }

@@ -1,0 +1,645 @@
+//! A valid-padded convolution with bias and ReLU as one autodiff operation: patches gathered
+//! on the host (im2col), one GEMM forward; backward one GEMM for the weights, a column sum for
+//! the bias and, only when the input needs it, one GEMM and a scatter (col2im) for the input.
+//!
+//! Layout: input `[N, C, H, W]`, weight `[O, C, KH, KW]` (burn's and PyTorch's), bias `[O]`,
+//! output `[N, O, OH, OW]`, so the fused layer is a drop-in for `relu(conv.forward(x))`.
+
+use std::sync::Arc;
+
+use burn::backend::autodiff::NodeId;
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::{Autodiff, Flex};
+use burn::nn::PaddingConfig2d;
+use burn::nn::conv::Conv2d;
+use burn::tensor::{DType, Tensor, TensorData};
+use burn_flex::FlexTensor;
+
+use super::gemm::{View, matmul};
+use super::scratch;
+use crate::frames::Frames;
+
+type Ad = Autodiff<Flex>;
+
+/// The sizes of one convolution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct ConvDims {
+    pub n: usize,
+    pub c: usize,
+    pub h: usize,
+    pub w: usize,
+    pub o: usize,
+    pub kernel: [usize; 2],
+    pub stride: [usize; 2],
+}
+
+impl ConvDims {
+    pub fn out_hw(&self) -> [usize; 2] {
+        [
+            (self.h - self.kernel[0]) / self.stride[0] + 1,
+            (self.w - self.kernel[1]) / self.stride[1] + 1,
+        ]
+    }
+    /// Output positions per image `OH * OW`.
+    fn positions(&self) -> usize {
+        let [oh, ow] = self.out_hw();
+        oh * ow
+    }
+    /// Patch length `C * KH * KW`.
+    fn patch(&self) -> usize {
+        self.c * self.kernel[0] * self.kernel[1]
+    }
+    fn rows(&self) -> usize {
+        self.n * self.positions()
+    }
+}
+
+/// The patches of `images` (see [`crate::cnn::im2col`]), in a reused buffer.
+fn im2col(images: Frames<'_>, d: &ConvDims) -> Vec<f32> {
+    let mut out = scratch::take(d.rows() * d.patch());
+    crate::cnn::im2col_into(images, [d.n, d.c, d.h, d.w], d.kernel, d.stride, &mut out);
+    out
+}
+
+/// The adjoint of [`crate::cnn::im2col`]: patch gradients `[N * OH * OW, C * KH * KW]` summed back onto
+/// the input `[N, C, H, W]`.
+fn col2im(cols: &[f32], d: &ConvDims) -> Vec<f32> {
+    let [oh, ow] = d.out_hw();
+    let [kh, kw] = d.kernel;
+    let [sh, sw] = d.stride;
+    let mut out = vec![0.0f32; d.n * d.c * d.h * d.w];
+    let mut row = 0;
+    // (The output becomes a tensor: a fresh buffer.)
+    for img in 0..d.n {
+        for oy in 0..oh {
+            for ox in 0..ow {
+                let mut col = row * d.patch();
+                for ch in 0..d.c {
+                    let plane = (img * d.c + ch) * d.h * d.w;
+                    for ky in 0..kh {
+                        let base = plane + (oy * sh + ky) * d.w + ox * sw;
+                        out[base..base + kw]
+                            .iter_mut()
+                            .zip(&cols[col..col + kw])
+                            .for_each(|(o, &g)| *o += g);
+                        col += kw;
+                    }
+                }
+                row += 1;
+            }
+        }
+    }
+    out
+}
+
+/// What the backward needs from the forward (its buffers go back to the pool when dropped).
+#[derive(Debug)]
+pub(crate) struct Tape {
+    /// The patches `[N * OH * OW, C * KH * KW]`.
+    cols: Vec<f32>,
+    /// The output before the layout change, `[N * OH * OW, O]` (its sign is ReLU's mask).
+    y: Vec<f32>,
+}
+
+impl Drop for Tape {
+    fn drop(&mut self) {
+        scratch::give(std::mem::take(&mut self.cols));
+        scratch::give(std::mem::take(&mut self.y));
+    }
+}
+
+/// Forward on host slices: `relu(cols x W^T + b)`, returned `[N, O, OH, OW]`, and the tape.
+pub(crate) fn forward(d: &ConvDims, cols: Vec<f32>, w: &[f32], b: &[f32]) -> (Vec<f32>, Tape) {
+    let (rows, k, o, p) = (d.rows(), d.patch(), d.o, d.positions());
+    assert_eq!(cols.len(), rows * k, "fused conv: patches");
+    assert_eq!(w.len(), o * k, "fused conv: weight");
+    assert_eq!(b.len(), o, "fused conv: bias");
+    let mut y = scratch::zeros(rows * o);
+    matmul(
+        rows,
+        o,
+        k,
+        &mut y,
+        false,
+        View::rows(&cols, k),
+        View::transposed(w, k),
+    );
+    let mut out = vec![0.0f32; rows * o];
+    for img in 0..d.n {
+        let dst = &mut out[img * o * p..(img + 1) * o * p];
+        for pos in 0..p {
+            let src = &mut y[(img * p + pos) * o..(img * p + pos + 1) * o];
+            for (ch, v) in src.iter_mut().enumerate() {
+                *v = (*v + b[ch]).max(0.0);
+                dst[ch * p + pos] = *v;
+            }
+        }
+    }
+    (out, Tape { cols, y })
+}
+
+/// Gradients of the weight `[O, K]`, the bias `[O]` and (with `w` given) the input.
+pub(crate) struct ConvGrads {
+    pub w: Vec<f32>,
+    pub b: Vec<f32>,
+    pub x: Option<Vec<f32>>,
+}
+
+/// Backward on host slices from the output's gradient `[N, O, OH, OW]`; the input's gradient
+/// only when `w_for_input` is given.
+pub(crate) fn backward(
+    d: &ConvDims,
+    tape: &Tape,
+    d_out: &[f32],
+    w_for_input: Option<&[f32]>,
+) -> ConvGrads {
+    let (rows, k, o, p) = (d.rows(), d.patch(), d.o, d.positions());
+    assert_eq!(d_out.len(), rows * o, "fused conv: output gradient");
+    // The gradient at the pre-activation, in the GEMM's layout `[N * OH * OW, O]`.
+    let mut dz = scratch::zeros(rows * o);
+    let mut db = vec![0.0f32; o];
+    for img in 0..d.n {
+        let src = &d_out[img * o * p..(img + 1) * o * p];
+        for pos in 0..p {
+            let row = img * p + pos;
+            let y = &tape.y[row * o..(row + 1) * o];
+            let dst = &mut dz[row * o..(row + 1) * o];
+            for ch in 0..o {
+                if y[ch] > 0.0 {
+                    let g = src[ch * p + pos];
+                    dst[ch] = g;
+                    db[ch] += g;
+                }
+            }
+        }
+    }
+    let mut dw = vec![0.0f32; o * k];
+    matmul(
+        o,
+        k,
+        rows,
+        &mut dw,
+        false,
+        View::transposed(&dz, o),
+        View::rows(&tape.cols, k),
+    );
+    let dx = w_for_input.map(|w| {
+        let mut dcols = scratch::zeros(rows * k);
+        matmul(
+            rows,
+            k,
+            o,
+            &mut dcols,
+            false,
+            View::rows(&dz, o),
+            View::rows(w, k),
+        );
+        let dx = col2im(&dcols, d);
+        scratch::give(dcols);
+        dx
+    });
+    scratch::give(dz);
+    ConvGrads {
+        w: dw,
+        b: db,
+        x: dx,
+    }
+}
+
+fn flex_tensor<const D: usize>(values: Vec<f32>, shape: [usize; D]) -> FlexTensor {
+    FlexTensor::from_data(TensorData::new(values, shape))
+}
+
+fn contiguous(t: &FlexTensor) -> Option<FlexTensor> {
+    if t.dtype() != DType::F32 {
+        return None;
+    }
+    Some(if t.as_slice::<f32>().is_some() {
+        t.clone()
+    } else {
+        t.to_contiguous()
+    })
+}
+
+fn slice(t: &FlexTensor) -> &[f32] {
+    t.as_slice::<f32>()
+        .expect("fused conv: a contiguous f32 tensor")
+}
+
+/// The layer's sizes on an input `[N, C, H, W]`, or `None` when the fused op does not cover
+/// it (padding, dilation, groups, no bias, a kernel larger than the input).
+fn dims_of(conv: &Conv2d, shape: [usize; 4]) -> Option<ConvDims> {
+    let [o, c, kh, kw] = conv.weight.dims();
+    let [n, c_in, h, w] = shape;
+    let plain = conv.dilation == [1, 1]
+        && conv.groups == 1
+        && matches!(conv.padding, PaddingConfig2d::Valid)
+        && conv.bias.is_some();
+    (plain && c == c_in && kh <= h && kw <= w && conv.stride.iter().all(|&s| s > 0) && n > 0)
+        .then_some(ConvDims {
+            n,
+            c,
+            h,
+            w,
+            o,
+            kernel: [kh, kw],
+            stride: conv.stride,
+        })
+}
+
+#[derive(Debug, Clone)]
+struct ConvState {
+    dims: ConvDims,
+    tape: Arc<Tape>,
+    /// The weight, kept for the input's gradient.
+    w: FlexTensor,
+}
+
+/// Backward of a layer whose input is a tensor that may need a gradient.
+#[derive(Debug)]
+struct ConvBackward;
+
+/// Backward of a first layer, whose input is data (patches gathered from host images).
+#[derive(Debug)]
+struct DataConvBackward;
+
+fn register_weight_and_bias(
+    grads: &mut Gradients,
+    d: &ConvDims,
+    g: &mut ConvGrads,
+    node_w: Option<NodeId>,
+    node_b: Option<NodeId>,
+) {
+    if let Some(id) = node_w {
+        let w = std::mem::take(&mut g.w);
+        grads.register::<Flex>(id, flex_tensor(w, [d.o, d.c, d.kernel[0], d.kernel[1]]));
+    }
+    if let Some(id) = node_b {
+        grads.register::<Flex>(id, flex_tensor(std::mem::take(&mut g.b), [d.o]));
+    }
+}
+
+impl Backward<Flex, 3> for ConvBackward {
+    type State = ConvState;
+
+    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [node_x, node_w, node_b] = ops.parents;
+        let d_out = grads.consume::<Flex>(&ops.node);
+        let d_out = contiguous(&d_out).expect("fused conv: an f32 output gradient");
+        let ConvState { dims, tape, w } = ops.state;
+        let w_for_input = node_x.as_ref().map(|_| slice(&w));
+        let mut g = backward(&dims, &tape, slice(&d_out), w_for_input);
+        register_weight_and_bias(
+            grads,
+            &dims,
+            &mut g,
+            node_w.map(|n| n.id),
+            node_b.map(|n| n.id),
+        );
+        if let (Some(node), Some(dx)) = (node_x, g.x) {
+            grads.register::<Flex>(node.id, flex_tensor(dx, [dims.n, dims.c, dims.h, dims.w]));
+        }
+    }
+}
+
+impl Backward<Flex, 2> for DataConvBackward {
+    type State = ConvState;
+
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [node_w, node_b] = ops.parents;
+        let d_out = grads.consume::<Flex>(&ops.node);
+        let d_out = contiguous(&d_out).expect("fused conv: an f32 output gradient");
+        let ConvState { dims, tape, .. } = ops.state;
+        let mut g = backward(&dims, &tape, slice(&d_out), None);
+        register_weight_and_bias(
+            grads,
+            &dims,
+            &mut g,
+            node_w.map(|n| n.id),
+            node_b.map(|n| n.id),
+        );
+    }
+}
+
+/// `relu(conv.forward(x))` as one operation when `x` and the layer live on burn-flex (with
+/// or without autodiff); `None` (take the plain path) otherwise.
+pub(crate) fn conv_relu(conv: &Conv2d, x: &Tensor<4>) -> Option<Tensor<4>> {
+    if !super::enabled() {
+        return None;
+    }
+    let d = dims_of(conv, x.dims())?;
+    let [oh, ow] = d.out_hw();
+    let out_shape = [d.n, d.o, oh, ow];
+    let weight = conv.weight.val();
+    let bias = conv.bias.as_ref()?.val();
+    if let (Ok(x), Ok(w), Ok(b)) = (
+        x.clone().try_into_primitive::<Ad>(),
+        weight.clone().try_into_primitive::<Ad>(),
+        bias.clone().try_into_primitive::<Ad>(),
+    ) {
+        let [Some(hx), Some(hw), Some(hb)] =
+            [x.primitive(), w.primitive(), b.primitive()].map(contiguous)
+        else {
+            return None;
+        };
+        let cols = im2col(Frames::F32(slice(&hx)), &d);
+        let out = match ConvBackward
+            .prepare::<NoCheckpointing>([x.node(), w.node(), b.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let (out, tape) = forward(&d, cols, slice(&hw), slice(&hb));
+                let state = ConvState {
+                    dims: d,
+                    tape: Arc::new(tape),
+                    w: hw,
+                };
+                prep.finish(state, flex_tensor(out, out_shape))
+            }
+            OpsKind::UnTracked(prep) => {
+                let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
+                prep.finish(flex_tensor(out, out_shape))
+            }
+        };
+        return Some(Tensor::from_primitive::<Ad>(out));
+    }
+    if let (Ok(x), Ok(w), Ok(b)) = (
+        x.clone().try_into_primitive::<Flex>(),
+        weight.try_into_primitive::<Flex>(),
+        bias.try_into_primitive::<Flex>(),
+    ) {
+        let [Some(hx), Some(hw), Some(hb)] = [&x, &w, &b].map(contiguous) else {
+            return None;
+        };
+        let cols = im2col(Frames::F32(slice(&hx)), &d);
+        let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
+        return Some(Tensor::from_primitive::<Flex>(flex_tensor(out, out_shape)));
+    }
+    None
+}
+
+/// `relu(conv.forward(images))` for host images `[N, C, H, W]` (`shape`), data that needs no
+/// gradient, as one operation when the layer lives on burn-flex; `None` otherwise.
+pub(crate) fn conv_relu_host(
+    conv: &Conv2d,
+    images: Frames<'_>,
+    shape: [usize; 4],
+) -> Option<Tensor<4>> {
+    if !super::enabled() {
+        return None;
+    }
+    let d = dims_of(conv, shape)?;
+    let [oh, ow] = d.out_hw();
+    let out_shape = [d.n, d.o, oh, ow];
+    let weight = conv.weight.val();
+    let bias = conv.bias.as_ref()?.val();
+    if let (Ok(w), Ok(b)) = (
+        weight.clone().try_into_primitive::<Ad>(),
+        bias.clone().try_into_primitive::<Ad>(),
+    ) {
+        let [Some(hw), Some(hb)] = [w.primitive(), b.primitive()].map(contiguous) else {
+            return None;
+        };
+        let cols = im2col(images, &d);
+        let out = match DataConvBackward
+            .prepare::<NoCheckpointing>([w.node(), b.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let (out, tape) = forward(&d, cols, slice(&hw), slice(&hb));
+                let state = ConvState {
+                    dims: d,
+                    tape: Arc::new(tape),
+                    w: hw,
+                };
+                prep.finish(state, flex_tensor(out, out_shape))
+            }
+            OpsKind::UnTracked(prep) => {
+                let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
+                prep.finish(flex_tensor(out, out_shape))
+            }
+        };
+        return Some(Tensor::from_primitive::<Ad>(out));
+    }
+    if let (Ok(w), Ok(b)) = (
+        weight.try_into_primitive::<Flex>(),
+        bias.try_into_primitive::<Flex>(),
+    ) {
+        let [Some(hw), Some(hb)] = [&w, &b].map(contiguous) else {
+            return None;
+        };
+        let cols = im2col(images, &d);
+        let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
+        return Some(Tensor::from_primitive::<Flex>(flex_tensor(out, out_shape)));
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::init::conv2d;
+    use burn::tensor::Device;
+    use burn::tensor::activation::relu;
+    use rand::rngs::Xoshiro256PlusPlus;
+    use rand::{RngExt, SeedableRng};
+
+    fn random(rng: &mut Xoshiro256PlusPlus, n: usize, scale: f32) -> Vec<f32> {
+        (0..n).map(|_| rng.random_range(-scale..scale)).collect()
+    }
+
+    fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.into_data().try_to_vec::<f32>().unwrap()
+    }
+
+    /// `|a - b| <= tol * max(|b|, 0.1 * max|b|)` elementwise.
+    fn assert_close(what: &str, a: &[f32], b: &[f32], tol: f32) {
+        assert_eq!(a.len(), b.len(), "{what}: lengths");
+        let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            let bound = tol * y.abs().max(0.1 * scale);
+            assert!(
+                (x - y).abs() <= bound,
+                "{what}[{i}]: fused {x} vs reference {y} (bound {bound})"
+            );
+        }
+    }
+
+    fn layer(c: usize, o: usize, kernel: [usize; 2], stride: [usize; 2], seed: u64) -> Conv2d {
+        let device = Device::flex().autodiff();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        let mut conv = conv2d([c, o], kernel, stride, 1.0, &mut rng, &device);
+        // A non-zero bias, so that ReLU cuts at different places per channel.
+        let bias: Vec<f32> = random(&mut rng, o, 0.3);
+        conv.bias = Some(burn::module::Param::from_tensor(Tensor::from_data(
+            TensorData::new(bias, [o]),
+            &device,
+        )));
+        conv
+    }
+
+    /// The output and the gradients of the input, weight and bias, fused against burn's
+    /// convolution, under a loss that weighs every output differently.
+    fn compare(shape: [usize; 4], o: usize, kernel: [usize; 2], stride: [usize; 2], seed: u64) {
+        let device = Device::flex().autodiff();
+        let conv = layer(shape[1], o, kernel, stride, seed);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed + 100);
+        let x_host = random(&mut rng, shape.iter().product(), 1.0);
+        let d = dims_of(&conv, shape).unwrap();
+        let [oh, ow] = d.out_hw();
+        let weights = random(&mut rng, shape[0] * o * oh * ow, 1.0);
+        let run = |fused: bool| {
+            let x = Tensor::<4>::from_data(TensorData::new(x_host.clone(), shape), &device)
+                .require_grad();
+            let y = if fused {
+                conv_relu(&conv, &x).expect("the fused path applies on burn-flex")
+            } else {
+                relu(conv.forward(x.clone()))
+            };
+            let w = Tensor::<4>::from_data(
+                TensorData::new(weights.clone(), [shape[0], o, oh, ow]),
+                &device,
+            );
+            let grads = y.clone().mul(w).sum().backward();
+            vec![
+                ("y", host(y)),
+                ("grad x", host(x.grad(&grads).unwrap())),
+                ("grad w", host(conv.weight.val().grad(&grads).unwrap())),
+                (
+                    "grad b",
+                    host(conv.bias.as_ref().unwrap().val().grad(&grads).unwrap()),
+                ),
+            ]
+        };
+        let fused = run(true);
+        let reference = run(false);
+        for ((what, a), (_, b)) in fused.iter().zip(&reference) {
+            assert_close(&format!("{what} {shape:?}"), a, b, 1e-5);
+        }
+    }
+
+    #[test]
+    fn the_fused_convolution_matches_burns_with_every_gradient() {
+        // The glimpse CNN's second layer, a rectangular kernel and stride, and one image.
+        compare([3, 32, 12, 12], 64, [4, 4], [2, 2], 1);
+        compare([2, 3, 11, 17], 5, [3, 5], [2, 3], 2);
+        compare([1, 2, 7, 7], 4, [3, 3], [1, 1], 3);
+        compare([8, 4, 9, 9], 6, [4, 4], [2, 2], 4);
+    }
+
+    #[test]
+    fn the_first_layer_on_host_images_matches_burns_too() {
+        let device = Device::flex().autodiff();
+        let shape = [4, 3, 13, 13];
+        let conv = layer(3, 8, [6, 6], [3, 3], 5);
+        let pixels: Vec<u8> = (0..shape.iter().product::<usize>())
+            .map(|i| (i * 37 % 256) as u8)
+            .collect();
+        let floats: Vec<f32> = pixels.iter().map(|&p| f32::from(p) / 255.0).collect();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(6);
+        let weights = random(&mut rng, 4 * 8 * 3 * 3, 1.0);
+        let loss = |y: Tensor<4>| {
+            y.mul(Tensor::from_data(
+                TensorData::new(weights.clone(), [4, 8, 3, 3]),
+                &device,
+            ))
+            .sum()
+        };
+        let reference = {
+            let x = Tensor::<4>::from_data(TensorData::new(floats.clone(), shape), &device);
+            let y = relu(conv.forward(x));
+            let g = loss(y.clone()).backward();
+            [
+                host(y),
+                host(conv.weight.val().grad(&g).unwrap()),
+                host(conv.bias.as_ref().unwrap().val().grad(&g).unwrap()),
+            ]
+        };
+        for images in [Frames::U8(&pixels), Frames::F32(&floats)] {
+            let y = conv_relu_host(&conv, images, shape).unwrap();
+            let g = loss(y.clone()).backward();
+            let fused = [
+                host(y),
+                host(conv.weight.val().grad(&g).unwrap()),
+                host(conv.bias.as_ref().unwrap().val().grad(&g).unwrap()),
+            ];
+            for (what, (a, b)) in ["y", "grad w", "grad b"]
+                .iter()
+                .zip(fused.iter().zip(&reference))
+            {
+                assert_close(what, a, b, 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn the_backward_matches_central_finite_differences() {
+        let d = ConvDims {
+            n: 2,
+            c: 2,
+            h: 5,
+            w: 6,
+            o: 3,
+            kernel: [3, 2],
+            stride: [2, 2],
+        };
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
+        let x = random(&mut rng, 2 * 2 * 5 * 6, 1.0);
+        let w = random(&mut rng, 3 * 2 * 3 * 2, 1.0);
+        let b = random(&mut rng, 3, 0.2);
+        let weights = random(&mut rng, d.rows() * d.o, 1.0);
+        let loss = |x: &[f32], w: &[f32], b: &[f32]| -> f64 {
+            let (out, _) = forward(&d, im2col(Frames::F32(x), &d), w, b);
+            out.iter()
+                .zip(&weights)
+                .map(|(a, c)| f64::from(*a) * f64::from(*c))
+                .sum()
+        };
+        let (_, tape) = forward(&d, im2col(Frames::F32(&x), &d), &w, &b);
+        let g = backward(&d, &tape, &weights, Some(&w));
+        let eps = 1e-3f32;
+        let check = |what: &str, analytic: &[f32], which: usize| {
+            for i in 0..analytic.len() {
+                let mut args = [x.clone(), w.clone(), b.clone()];
+                args[which][i] += eps;
+                let up = loss(&args[0], &args[1], &args[2]);
+                args[which][i] -= 2.0 * eps;
+                let down = loss(&args[0], &args[1], &args[2]);
+                let numeric = (up - down) / (2.0 * f64::from(eps));
+                let a = f64::from(analytic[i]);
+                // A ReLU kink within eps of a pre-activation breaks the difference: rare,
+                // and visible as a large mismatch on that one entry.
+                assert!(
+                    (a - numeric).abs() <= 2e-3 * (1.0 + numeric.abs()),
+                    "{what}[{i}]: analytic {a} vs finite difference {numeric}"
+                );
+            }
+        };
+        check("x", g.x.as_ref().unwrap(), 0);
+        check("w", &g.w, 1);
+        check("b", &g.b, 2);
+    }
+
+    #[test]
+    fn padded_grouped_or_unbiased_layers_take_the_plain_path() {
+        let device = Device::flex().autodiff();
+        let x = Tensor::<4>::zeros([1, 2, 6, 6], &device);
+        let padded = burn::nn::conv::Conv2dConfig::new([2, 2], [3, 3])
+            .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+            .init(&device);
+        assert!(conv_relu(&padded, &x).is_none());
+        let grouped = burn::nn::conv::Conv2dConfig::new([2, 2], [3, 3])
+            .with_groups(2)
+            .init(&device);
+        assert!(conv_relu(&grouped, &x).is_none());
+        let unbiased = burn::nn::conv::Conv2dConfig::new([2, 2], [3, 3])
+            .with_bias(false)
+            .init(&device);
+        assert!(conv_relu(&unbiased, &x).is_none());
+    }
+}
