@@ -6,6 +6,8 @@
 //! - [`Agent`]: the one interface the PPO trainer drives all four through.
 //! - [`distributions`]: categorical, diagonal Gaussian, truncated normal.
 //! - [`lstm::FusedLstm`]: an LSTM stepped with one matmul per timestep.
+//! - [`fused`]: the LSTM recurrence and the convolutions as single operations with their own
+//!   backward on burn-flex, chosen at run time (burn's plain ops elsewhere).
 //!
 //! Modules run on any burn device; build them on `device.autodiff()` to train and call
 //! `model.valid()` for rollouts. Parameter counts equal the paper's PyTorch code: its LSTMs

@@ -10,6 +10,9 @@
 //! - then steps only the recurrence: one `[B, H] x [H, 4H]` matmul, one sigmoid and one tanh
 //!   over the gates, and multiplies `h, c` by `1 - done` only at steps where some env is done.
 //!
+//! On burn-flex the whole recurrence is one operation with its own backward instead
+//! ([`crate::fused`]); [`FusedLstm::sequence_reference`] keeps the step-by-step burn-op path.
+//!
 //! Parameters follow PyTorch's `nn.LSTM` exactly (gate order i, f, g, o; two bias vectors,
 //! `4H * (d_in + H) + 8H` parameters), so counts match the paper's code.
 

@@ -12,7 +12,7 @@
 //!
 //! - the crate is built with its `flex` feature (the `gbac` facade's default),
 //! - every input lives on burn-flex (with or without autodiff) as `f32`,
-//! - and fused ops are [enabled](enabled) (the default; `GBAC_FUSED=0` in the environment or
+//! - and fused ops are [`enabled`] (the default; `GBAC_FUSED=0` in the environment or
 //!   [`set_enabled(false)`](set_enabled) turns them off, e.g. to compare the two paths).
 //!
 //! ```
