@@ -117,7 +117,15 @@ fn fused_and_plain_models_give_the_same_rollouts_and_evaluations() {
             outputs(&ppo.valid()),
         ]
     };
+    let before = fused::calls();
     let on = all();
+    // Every model ran its convolutions and (GBAC, PPO+LSTM) recurrences fused: at least one
+    // fused op per rollout step and per evaluation of each of the six.
+    assert!(
+        fused::calls() - before >= 6 * (STEPS as u64 + 1),
+        "the fused path was not taken: {} fused ops",
+        fused::calls() - before
+    );
     fused::set_enabled(false);
     let off = all();
     fused::set_enabled(true);

@@ -18,6 +18,7 @@ use burn::nn::conv::Conv2d;
 use burn::tensor::{DType, Tensor, TensorData};
 use burn_flex::FlexTensor;
 
+use super::Inputs;
 use super::gemm::{View, matmul};
 use super::scratch;
 use crate::frames::Frames;
@@ -335,51 +336,45 @@ pub(crate) fn conv_relu(conv: &Conv2d, x: &Tensor<4>) -> Option<Tensor<4>> {
     let out_shape = [d.n, d.o, oh, ow];
     let weight = conv.weight.val();
     let bias = conv.bias.as_ref()?.val();
-    if let (Ok(x), Ok(w), Ok(b)) = (
-        x.clone().try_into_primitive::<Ad>(),
-        weight.clone().try_into_primitive::<Ad>(),
-        bias.clone().try_into_primitive::<Ad>(),
-    ) {
-        let [Some(hx), Some(hw), Some(hb)] =
-            [x.primitive(), w.primitive(), b.primitive()].map(contiguous)
-        else {
-            return None;
-        };
-        let cols = im2col(Frames::F32(slice(&hx)), &d);
-        let out = match ConvBackward
-            .prepare::<NoCheckpointing>([x.node(), w.node(), b.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => {
-                let (out, tape) = forward(&d, cols, slice(&hw), slice(&hb));
-                let state = ConvState {
-                    dims: d,
-                    tape: Arc::new(tape),
-                    w: hw,
-                };
-                prep.finish(state, flex_tensor(out, out_shape))
-            }
-            OpsKind::UnTracked(prep) => {
-                let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
-                prep.finish(flex_tensor(out, out_shape))
-            }
-        };
-        return Some(Tensor::from_primitive::<Ad>(out));
+    let all = [super::one(x), super::one(&weight), super::one(&bias)];
+    match super::inputs(all)? {
+        Inputs::Autodiff([x, w, b]) => {
+            let [Some(hx), Some(hw), Some(hb)] =
+                [x.primitive(), w.primitive(), b.primitive()].map(contiguous)
+            else {
+                return None;
+            };
+            let cols = im2col(Frames::F32(slice(&hx)), &d);
+            let out = match ConvBackward
+                .prepare::<NoCheckpointing>([x.node(), w.node(), b.node()])
+                .compute_bound()
+                .stateful()
+            {
+                OpsKind::Tracked(prep) => {
+                    let (out, tape) = forward(&d, cols, slice(&hw), slice(&hb));
+                    let state = ConvState {
+                        dims: d,
+                        tape: Arc::new(tape),
+                        w: hw,
+                    };
+                    prep.finish(state, flex_tensor(out, out_shape))
+                }
+                OpsKind::UnTracked(prep) => {
+                    let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
+                    prep.finish(flex_tensor(out, out_shape))
+                }
+            };
+            Some(Tensor::from_primitive::<Ad>(out))
+        }
+        Inputs::Plain(all) => {
+            let [Some(hx), Some(hw), Some(hb)] = all.each_ref().map(contiguous) else {
+                return None;
+            };
+            let cols = im2col(Frames::F32(slice(&hx)), &d);
+            let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
+            Some(Tensor::from_primitive::<Flex>(flex_tensor(out, out_shape)))
+        }
     }
-    if let (Ok(x), Ok(w), Ok(b)) = (
-        x.clone().try_into_primitive::<Flex>(),
-        weight.try_into_primitive::<Flex>(),
-        bias.try_into_primitive::<Flex>(),
-    ) {
-        let [Some(hx), Some(hw), Some(hb)] = [&x, &w, &b].map(contiguous) else {
-            return None;
-        };
-        let cols = im2col(Frames::F32(slice(&hx)), &d);
-        let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
-        return Some(Tensor::from_primitive::<Flex>(flex_tensor(out, out_shape)));
-    }
-    None
 }
 
 /// `relu(conv.forward(images))` for host images `[N, C, H, W]` (`shape`), data that needs no
@@ -397,47 +392,42 @@ pub(crate) fn conv_relu_host(
     let out_shape = [d.n, d.o, oh, ow];
     let weight = conv.weight.val();
     let bias = conv.bias.as_ref()?.val();
-    if let (Ok(w), Ok(b)) = (
-        weight.clone().try_into_primitive::<Ad>(),
-        bias.clone().try_into_primitive::<Ad>(),
-    ) {
-        let [Some(hw), Some(hb)] = [w.primitive(), b.primitive()].map(contiguous) else {
-            return None;
-        };
-        let cols = im2col(images, &d);
-        let out = match DataConvBackward
-            .prepare::<NoCheckpointing>([w.node(), b.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => {
-                let (out, tape) = forward(&d, cols, slice(&hw), slice(&hb));
-                let state = ConvState {
-                    dims: d,
-                    tape: Arc::new(tape),
-                    w: hw,
-                };
-                prep.finish(state, flex_tensor(out, out_shape))
-            }
-            OpsKind::UnTracked(prep) => {
-                let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
-                prep.finish(flex_tensor(out, out_shape))
-            }
-        };
-        return Some(Tensor::from_primitive::<Ad>(out));
+    match super::inputs([super::one(&weight), super::one(&bias)])? {
+        Inputs::Autodiff([w, b]) => {
+            let [Some(hw), Some(hb)] = [w.primitive(), b.primitive()].map(contiguous) else {
+                return None;
+            };
+            let cols = im2col(images, &d);
+            let out = match DataConvBackward
+                .prepare::<NoCheckpointing>([w.node(), b.node()])
+                .compute_bound()
+                .stateful()
+            {
+                OpsKind::Tracked(prep) => {
+                    let (out, tape) = forward(&d, cols, slice(&hw), slice(&hb));
+                    let state = ConvState {
+                        dims: d,
+                        tape: Arc::new(tape),
+                        w: hw,
+                    };
+                    prep.finish(state, flex_tensor(out, out_shape))
+                }
+                OpsKind::UnTracked(prep) => {
+                    let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
+                    prep.finish(flex_tensor(out, out_shape))
+                }
+            };
+            Some(Tensor::from_primitive::<Ad>(out))
+        }
+        Inputs::Plain(all) => {
+            let [Some(hw), Some(hb)] = all.each_ref().map(contiguous) else {
+                return None;
+            };
+            let cols = im2col(images, &d);
+            let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
+            Some(Tensor::from_primitive::<Flex>(flex_tensor(out, out_shape)))
+        }
     }
-    if let (Ok(w), Ok(b)) = (
-        weight.try_into_primitive::<Flex>(),
-        bias.try_into_primitive::<Flex>(),
-    ) {
-        let [Some(hw), Some(hb)] = [&w, &b].map(contiguous) else {
-            return None;
-        };
-        let cols = im2col(images, &d);
-        let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
-        return Some(Tensor::from_primitive::<Flex>(flex_tensor(out, out_shape)));
-    }
-    None
 }
 
 #[cfg(test)]

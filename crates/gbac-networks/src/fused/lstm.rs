@@ -17,6 +17,7 @@ use burn::backend::{Autodiff, Flex};
 use burn::tensor::{DType, Tensor, TensorData};
 use burn_flex::FlexTensor;
 
+use super::Inputs;
 use super::gemm::{View, matmul};
 
 /// The sizes of one sequence.
@@ -318,75 +319,67 @@ pub(crate) fn sequence(
         return None;
     }
     let out_shape = [d.rows() + d.batch, d.hidden];
-    type Ad = Autodiff<Flex>;
-    if let (Ok(p), Ok(w), Ok(h0), Ok(c0)) = (
-        p.clone().try_into_primitive::<Ad>(),
-        w.clone().try_into_primitive::<Ad>(),
-        h0.clone().try_into_primitive::<Ad>(),
-        c0.clone().try_into_primitive::<Ad>(),
-    ) {
-        let host = [p.primitive(), w.primitive(), h0.primitive(), c0.primitive()].map(contiguous);
-        let [Some(hp), Some(hw), Some(hh), Some(hc)] = host else {
-            return None;
-        };
-        let out = match LstmBackward
-            .prepare::<NoCheckpointing>([p.node(), w.node(), h0.node(), c0.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => {
-                let (out, tape) = forward(
-                    d,
-                    slice(&hp),
-                    slice(&hw),
-                    slice(&hh),
-                    slice(&hc),
-                    dones,
-                    true,
-                );
-                let state = LstmState {
-                    dims: d,
-                    tape: Arc::new(tape.expect("a tape was asked for")),
-                    w: hw,
-                };
-                prep.finish(state, flex_tensor(out, out_shape))
-            }
-            OpsKind::UnTracked(prep) => {
-                let (out, _) = forward(
-                    d,
-                    slice(&hp),
-                    slice(&hw),
-                    slice(&hh),
-                    slice(&hc),
-                    dones,
-                    false,
-                );
-                prep.finish(flex_tensor(out, out_shape))
-            }
-        };
-        return Some(Tensor::from_primitive::<Ad>(out));
+    let all = [super::one(p), super::one(w), super::one(h0), super::one(c0)];
+    match super::inputs(all)? {
+        Inputs::Autodiff([p, w, h0, c0]) => {
+            let host =
+                [p.primitive(), w.primitive(), h0.primitive(), c0.primitive()].map(contiguous);
+            let [Some(hp), Some(hw), Some(hh), Some(hc)] = host else {
+                return None;
+            };
+            let out = match LstmBackward
+                .prepare::<NoCheckpointing>([p.node(), w.node(), h0.node(), c0.node()])
+                .compute_bound()
+                .stateful()
+            {
+                OpsKind::Tracked(prep) => {
+                    let (out, tape) = forward(
+                        d,
+                        slice(&hp),
+                        slice(&hw),
+                        slice(&hh),
+                        slice(&hc),
+                        dones,
+                        true,
+                    );
+                    let state = LstmState {
+                        dims: d,
+                        tape: Arc::new(tape.expect("a tape was asked for")),
+                        w: hw,
+                    };
+                    prep.finish(state, flex_tensor(out, out_shape))
+                }
+                OpsKind::UnTracked(prep) => {
+                    let (out, _) = forward(
+                        d,
+                        slice(&hp),
+                        slice(&hw),
+                        slice(&hh),
+                        slice(&hc),
+                        dones,
+                        false,
+                    );
+                    prep.finish(flex_tensor(out, out_shape))
+                }
+            };
+            Some(Tensor::from_primitive::<Autodiff<Flex>>(out))
+        }
+        Inputs::Plain(all) => {
+            let [Some(hp), Some(hw), Some(hh), Some(hc)] = all.each_ref().map(contiguous) else {
+                return None;
+            };
+            let (out, _) = forward(
+                d,
+                slice(&hp),
+                slice(&hw),
+                slice(&hh),
+                slice(&hc),
+                dones,
+                false,
+            );
+            Some(Tensor::from_primitive::<Flex>(flex_tensor(out, out_shape)))
+        }
     }
-    if let (Ok(p), Ok(w), Ok(h0), Ok(c0)) = (
-        p.clone().try_into_primitive::<Flex>(),
-        w.clone().try_into_primitive::<Flex>(),
-        h0.clone().try_into_primitive::<Flex>(),
-        c0.clone().try_into_primitive::<Flex>(),
-    ) {
-        let [Some(hp), Some(hw), Some(hh), Some(hc)] = [&p, &w, &h0, &c0].map(contiguous) else {
-            return None;
-        };
-        let (out, _) = forward(
-            d,
-            slice(&hp),
-            slice(&hw),
-            slice(&hh),
-            slice(&hc),
-            dones,
-            false,
-        );
-        return Some(Tensor::from_primitive::<Flex>(flex_tensor(out, out_shape)));
-    }
-    None
 }
 
 #[cfg(test)]
@@ -635,6 +628,59 @@ mod tests {
         check("W", g.w.as_ref().unwrap(), 1);
         check("h0", &g.h0, 2);
         check("c0", &g.c0, 3);
+    }
+
+    #[test]
+    fn a_rollouts_plain_start_state_with_a_trained_model_takes_the_fused_path() {
+        // The trainer evaluates on autodiff while the stored start state is a plain
+        // burn-flex tensor (recorded by the inference model): lifted in, not refused.
+        let device = Device::flex().autodiff();
+        let lstm = LstmConfig::new(4, 5).init(&device);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(9);
+        let x_host = random(&mut rng, 6 * 4, 1.0);
+        let (h0, c0) = (random(&mut rng, 10, 0.5), random(&mut rng, 10, 0.5));
+        let plain = Device::flex();
+        let state = LstmState {
+            h: tensor(h0, [2, 5], &plain),
+            c: tensor(c0, [2, 5], &plain),
+        };
+        let flags = dones(3, 2, &[(2, 1)]);
+        let dims = Dims {
+            steps: 3,
+            batch: 2,
+            hidden: 5,
+        };
+        let x = tensor(x_host.clone(), [6, 4], &device).require_grad();
+        let projected = lstm.project(x.clone());
+        let out = sequence(
+            dims,
+            &projected,
+            &lstm.hidden.weight.val(),
+            &state.h,
+            &state.c,
+            &flags,
+        )
+        .expect("mixed autodiff and plain burn-flex inputs take the fused path");
+        let g_fused = out.narrow(0, 0, 6).sum().backward();
+        let x2 = tensor(x_host, [6, 4], &device).require_grad();
+        let reference_state = LstmState {
+            h: Tensor::from_data(state.h.to_data(), &device),
+            c: Tensor::from_data(state.c.to_data(), &device),
+        };
+        let (hs, _) = lstm.sequence_reference(x2.clone(), reference_state, &flags);
+        let g_ref = hs.sum().backward();
+        assert_close(
+            "grad x",
+            &host(x.grad(&g_fused).unwrap()),
+            &host(x2.grad(&g_ref).unwrap()),
+            1e-5,
+        );
+        assert_close(
+            "grad W_hh",
+            &host(lstm.hidden.weight.val().grad(&g_fused).unwrap()),
+            &host(lstm.hidden.weight.val().grad(&g_ref).unwrap()),
+            1e-5,
+        );
     }
 
     #[test]

@@ -22,7 +22,7 @@
 //! assert_eq!(gbac_networks::fused::enabled(), gbac_networks::fused::available());
 //! ```
 
-use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
 
 #[cfg(feature = "flex")]
 pub(crate) mod conv;
@@ -38,6 +38,70 @@ const ON: u8 = 1;
 const OFF: u8 = 2;
 
 static STATE: AtomicU8 = AtomicU8::new(UNSET);
+static CALLS: AtomicU64 = AtomicU64::new(0);
+
+/// How many fused operations have run in this process (a diagnostic: tests and benches use
+/// it to check that the fast path is taken where it should be).
+pub fn calls() -> u64 {
+    CALLS.load(Ordering::Relaxed)
+}
+
+#[cfg(feature = "flex")]
+fn count() {
+    CALLS.fetch_add(1, Ordering::Relaxed);
+}
+
+/// The inputs of one fused op as burn-flex primitives: all on autodiff (those that were plain
+/// burn-flex tensors lifted in as untracked leaves, as burn's own ops do when a rollout's
+/// stored state meets a model being trained), or all plain; `None` when any input lives on
+/// another backend.
+#[cfg(feature = "flex")]
+pub(crate) enum Inputs<const N: usize> {
+    Autodiff([AdTensor; N]),
+    Plain([burn_flex::FlexTensor; N]),
+}
+
+/// burn-flex's autodiff tensor primitive.
+#[cfg(feature = "flex")]
+type AdTensor = <burn::backend::Autodiff<burn::backend::Flex> as burn::backend::BackendTypes>::FloatTensorPrimitive;
+
+/// One input of a fused op: an autodiff or a plain burn-flex primitive.
+#[cfg(feature = "flex")]
+pub(crate) enum One {
+    Ad(AdTensor),
+    Plain(burn_flex::FlexTensor),
+}
+
+/// `t` as a burn-flex primitive, or `None` when it lives on another backend.
+#[cfg(feature = "flex")]
+pub(crate) fn one<const D: usize>(t: &burn::tensor::Tensor<D>) -> Option<One> {
+    use burn::backend::{Autodiff, Flex};
+    match t.clone().try_into_primitive::<Autodiff<Flex>>() {
+        Ok(ad) => Some(One::Ad(ad)),
+        Err(_) => t.clone().try_into_primitive::<Flex>().ok().map(One::Plain),
+    }
+}
+
+/// See [`Inputs`]; counts the op as run.
+#[cfg(feature = "flex")]
+pub(crate) fn inputs<const N: usize>(all: [Option<One>; N]) -> Option<Inputs<N>> {
+    if all.iter().any(Option::is_none) {
+        return None;
+    }
+    let all = all.map(|o| o.expect("checked above"));
+    count();
+    if all.iter().any(|o| matches!(o, One::Ad(_))) {
+        Some(Inputs::Autodiff(all.map(|one| match one {
+            One::Ad(ad) => ad,
+            One::Plain(p) => AdTensor::new(p),
+        })))
+    } else {
+        Some(Inputs::Plain(all.map(|one| match one {
+            One::Plain(p) => p,
+            One::Ad(_) => unreachable!("no autodiff input"),
+        })))
+    }
+}
 
 /// Whether this build carries the fused kernels (the crate's `flex` feature).
 pub fn available() -> bool {
