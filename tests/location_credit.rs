@@ -3,7 +3,7 @@
 //! seeds, and the per-update diagnostics say how often the glimpses saw it. Over 5 seeds
 //! GBAC does not find it on every one within the budget: `cargo run --release --example
 //! location_credit -- --task cue` runs the table of docs/ppo.md ("Learning where to look").
-//! The three tests run side by side.
+//! The tests run side by side.
 
 use gbac::envs::native::CueConfig;
 use gbac::experiment::credit::{CreditRun, Model, Settings, Task};
@@ -123,4 +123,34 @@ fn gbac_finds_the_cue() {
             last.sigma
         );
     }
+}
+
+/// On the glimpse-matters Catch (48x32, 2 patches of 12: from the centre the paddle is out of
+/// view) GBAC, with the harness's best setting (a learned sigma from 1.0, location entropy
+/// 0.01), learns to play through its glimpses, well above random play, on the suite's seed
+/// (the first, not picked; over seeds 1-6 the worst was -0.86). Whether it beats *random
+/// glimpses* there is not robust today (ahead on 3 of those 6 seeds, docs/ppo.md), so that
+/// comparison is the documented command `cargo run --release --example location_credit --
+/// --task catch --learn-sigma --sigma 1 --loc-ent-coef 0.01`, not a test.
+#[test]
+fn gbac_learns_to_play_the_glimpse_matters_catch() {
+    let settings = Settings {
+        learn_sigma: true,
+        sigma: 1.0,
+        loc_ent_coef: 0.01,
+        test_episodes: 20,
+        ..Settings::new(Task::Catch)
+    };
+    let run = settings.run(Model::Gbac, 1).unwrap();
+    let random_play = -2.8;
+    println!(
+        "Catch 48x32, glimpse 2 x 12, GBAC seed 1: train {:.2} (random play {random_play}, optimum 5), sees the paddle on {:.0}% of glimpses",
+        run.train_return,
+        100.0 * run.sees_any
+    );
+    assert!(
+        run.train_return > random_play + 1.3,
+        "GBAC's training return {:.2} is near random play {random_play}",
+        run.train_return
+    );
 }
