@@ -144,6 +144,12 @@ fn bad_settings_are_clear_errors() {
             .to_string()
             .contains("--resize is for Atari")
     );
+    for kl in [-1.0, 0.0, f64::NAN] {
+        let mut exp = Experiment::new(Game::Catch, Algo::Gbac);
+        exp.train.target_kl = Some(kl);
+        let err = exp.validate().unwrap_err().to_string();
+        assert!(err.contains("target_kl must be positive"), "{kl}: {err}");
+    }
     let dir = tempfile::tempdir().unwrap();
     let err = Experiment::new(Game::Catch, Algo::Gbac)
         .evaluate(dir.path())
@@ -248,8 +254,22 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
             b"GIF89a"
         );
     }
-    // A finished run is not overwritten by a new one; resuming it uses its own settings.
+    // Testing 0 episodes is refused, and the good results stay.
     let run_dir = root.join("catch-gbac-2p12-s3");
+    let before = std::fs::read(run_dir.join("results.json")).unwrap();
+    let eval0 = Cli::try_parse_from([
+        "catch",
+        "eval",
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+        "--eval-episodes",
+        "0",
+    ])
+    .unwrap();
+    let err = run(Game::Catch, eval0).unwrap_err().to_string();
+    assert!(err.contains("--eval-episodes is 0"), "{err}");
+    assert_eq!(std::fs::read(run_dir.join("results.json")).unwrap(), before);
+    // A finished run is not overwritten by a new one; resuming it uses its own settings.
     let exp = Experiment::load(&run_dir).unwrap();
     let err = exp.train(&run_dir, false).unwrap_err().to_string();
     assert!(err.contains("already holds a run"), "{err}");

@@ -384,10 +384,13 @@ fn train_and_test(exp: &Experiment, dir: &Path, resume: bool) -> Result<()> {
 }
 
 fn test(exp: &Experiment, dir: &Path) -> Result<()> {
-    println!(
-        "testing the best checkpoint for {} episodes...",
-        exp.eval_episodes
-    );
+    let (_, name) = super::eval::checkpoint_to_test(dir)?;
+    let which = if name == "best.ckpt" {
+        "the best checkpoint (best.ckpt)"
+    } else {
+        "the latest checkpoint (latest.ckpt: no best yet)"
+    };
+    println!("testing {which} for {} episodes...", exp.eval_episodes);
     let r = exp.evaluate(dir)?;
     println!(
         "test: {:.2} +- {:.2} over {} episodes (best training average {}); results in {}",

@@ -1,6 +1,6 @@
 //! The paper's test protocol: the best checkpoint, 100 episodes, `results.json`.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use gbac_envs::VecEnv;
@@ -78,19 +78,36 @@ pub(crate) fn mean_std(values: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
-pub(super) fn evaluate(exp: &Experiment, dir: &Path) -> Result<Results> {
+/// The checkpoint a test of `dir` reads: `best.ckpt`, or `latest.ckpt` while there is no
+/// best yet; its path and file name.
+///
+/// # Errors
+/// When `dir` holds neither.
+pub(super) fn checkpoint_to_test(dir: &Path) -> Result<(PathBuf, &'static str)> {
     let run = RunDir::new(dir);
-    let (path, name) = if run.best().is_file() {
-        (run.best(), "best.ckpt")
+    if run.best().is_file() {
+        Ok((run.best(), "best.ckpt"))
     } else if run.latest().is_file() {
-        (run.latest(), "latest.ckpt")
+        Ok((run.latest(), "latest.ckpt"))
     } else {
-        return Err(format!(
+        Err(format!(
             "{} has no checkpoint to test: train it first",
             dir.display()
         )
+        .into())
+    }
+}
+
+pub(super) fn evaluate(exp: &Experiment, dir: &Path) -> Result<Results> {
+    if exp.eval_episodes == 0 {
+        return Err(format!(
+            "--eval-episodes is 0: test at least one episode (the results in {} are left as they are)",
+            dir.display()
+        )
         .into());
-    };
+    }
+    let (path, name) = checkpoint_to_test(dir)?;
+    let run = RunDir::new(dir);
     let checkpoint = Checkpoint::load(&path)?;
     let meta = checkpoint.meta;
     struct Eval<'a> {

@@ -227,6 +227,13 @@ impl TrainConfig {
                 return bad(format!("{name} must be positive, got {v}"));
             }
         }
+        if let Some(kl) = self.target_kl
+            && !(kl > 0.0 && kl.is_finite())
+        {
+            return bad(format!(
+                "target_kl must be positive (or unset, for no early stop), got {kl}"
+            ));
+        }
         for (name, v) in [
             ("ent_coef", self.ent_coef),
             ("loc_ent_coef", self.loc_ent_coef),
