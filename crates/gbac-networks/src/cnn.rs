@@ -255,6 +255,60 @@ pub(crate) fn im2col_into(
     }
 }
 
+/// [`im2col`] into a slice of exactly `N * OH * OW * C * KH * KW` values.
+///
+/// # Panics
+/// If `out` has another length.
+pub(crate) fn im2col_slice(
+    images: Frames<'_>,
+    [n, c, h, w]: [usize; 4],
+    [kh, kw]: [usize; 2],
+    [sh, sw]: [usize; 2],
+    out: &mut [f32],
+) {
+    fn fill<T: Copy>(
+        src: &[T],
+        value: impl Fn(T) -> f32,
+        [n, c, h, w]: [usize; 4],
+        [kh, kw]: [usize; 2],
+        [sh, sw]: [usize; 2],
+        out: &mut [f32],
+    ) {
+        let (oh, ow) = ((h - kh) / sh + 1, (w - kw) / sw + 1);
+        assert_eq!(out.len(), n * oh * ow * c * kh * kw, "im2col: output size");
+        let mut at = 0;
+        for img in 0..n {
+            for oy in 0..oh {
+                for ox in 0..ow {
+                    for ch in 0..c {
+                        let plane = (img * c + ch) * h * w;
+                        for ky in 0..kh {
+                            let base = plane + (oy * sh + ky) * w + ox * sw;
+                            out[at..at + kw]
+                                .iter_mut()
+                                .zip(&src[base..base + kw])
+                                .for_each(|(o, &p)| *o = value(p));
+                            at += kw;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let shape = [n, c, h, w];
+    match images {
+        Frames::U8(v) => fill(
+            v,
+            |p| f32::from(p) * (1.0 / 255.0),
+            shape,
+            [kh, kw],
+            [sh, sw],
+            out,
+        ),
+        Frames::F32(v) => fill(v, |x| x, shape, [kh, kw], [sh, sw], out),
+    }
+}
+
 /// [`im2col`] for one pixel type, so the conversion inlines into the copy loop.
 fn im2col_of<T: Copy>(
     src: &[T],

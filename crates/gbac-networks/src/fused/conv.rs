@@ -58,23 +58,24 @@ impl ConvDims {
     }
 }
 
-/// The patches of `images` (see [`crate::cnn::im2col`]), in a reused buffer.
-fn im2col(images: Frames<'_>, d: &ConvDims) -> Vec<f32> {
-    let mut out = scratch::take(d.rows() * d.patch());
-    crate::cnn::im2col_into(images, [d.n, d.c, d.h, d.w], d.kernel, d.stride, &mut out);
-    out
+/// The images `[start, start + count)` of `images`, each `per` values.
+fn images_of<'a>(images: Frames<'a>, start: usize, count: usize, per: usize) -> Frames<'a> {
+    let r = start * per..(start + count) * per;
+    match images {
+        Frames::U8(v) => Frames::U8(&v[r]),
+        Frames::F32(v) => Frames::F32(&v[r]),
+    }
 }
 
-/// The adjoint of [`crate::cnn::im2col`]: patch gradients `[N * OH * OW, C * KH * KW]` summed back onto
-/// the input `[N, C, H, W]`.
-fn col2im(cols: &[f32], d: &ConvDims) -> Vec<f32> {
+/// The adjoint of [`crate::cnn::im2col`] for `n` images: patch gradients
+/// `[n * OH * OW, C * KH * KW]` summed back onto the input `[n, C, H, W]` (`out`, zeroed).
+fn col2im_into(cols: &[f32], d: &ConvDims, n: usize, out: &mut [f32]) {
     let [oh, ow] = d.out_hw();
     let [kh, kw] = d.kernel;
     let [sh, sw] = d.stride;
-    let mut out = vec![0.0f32; d.n * d.c * d.h * d.w];
+    out.fill(0.0);
     let mut row = 0;
-    // (The output becomes a tensor: a fresh buffer.)
-    for img in 0..d.n {
+    for img in 0..n {
         for oy in 0..oh {
             for ox in 0..ow {
                 let mut col = row * d.patch();
@@ -93,7 +94,6 @@ fn col2im(cols: &[f32], d: &ConvDims) -> Vec<f32> {
             }
         }
     }
-    out
 }
 
 /// What the backward needs from the forward (its buffers go back to the pool when dropped).
@@ -112,33 +112,129 @@ impl Drop for Tape {
     }
 }
 
-/// Forward on host slices: `relu(cols x W^T + b)`, returned `[N, O, OH, OW]`, and the tape.
-pub(crate) fn forward(d: &ConvDims, cols: Vec<f32>, w: &[f32], b: &[f32]) -> (Vec<f32>, Tape) {
+/// The batch in two halves of whole images, `[(first image, images); 2]`: the work of each
+/// half runs on its own thread (both cores here). The split is the same whatever runs it, so
+/// results do not depend on the machine's core count.
+fn halves(n: usize) -> [(usize, usize); 2] {
+    let first = n / 2;
+    [(0, first), (first, n - first)]
+}
+
+/// Layers of fewer multiply-adds than this run their halves one after the other: waking a
+/// second thread costs more than it saves on a rollout step's few glimpses (GBAC's rollout
+/// step measured 1.19 ms -> 1.49 ms threaded). The numbers are the same either way.
+const PARALLEL_MACS: usize = 1 << 25;
+
+/// Tests run the halves one after the other to compare with the threaded run.
+#[cfg(test)]
+static SEQUENTIAL: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Runs `f` on both halves: the second on a scoped thread of its own when the layer is large
+/// enough (`macs` multiply-adds), else one after the other. A scoped thread rather than
+/// rayon's pool: rayon's idle workers spin after a join and slowed the single-threaded work
+/// that follows (the `ppo` bench fell from ~780 to ~690 env-steps/s).
+fn both<F: Fn(usize) + Sync>(macs: usize, f: F) {
+    #[cfg(test)]
+    let threads = !SEQUENTIAL.load(std::sync::atomic::Ordering::Relaxed);
+    #[cfg(not(test))]
+    let threads = true;
+    if threads && macs >= PARALLEL_MACS {
+        std::thread::scope(|s| {
+            s.spawn(|| f(1));
+            f(0);
+        });
+    } else {
+        f(0);
+        f(1);
+    }
+}
+
+/// A slice of `v` shared by the two halves' closures; each half touches only its own rows.
+#[derive(Clone, Copy)]
+struct Shared(*mut f32, usize);
+// SAFETY: the halves write disjoint ranges of the buffer (whole images each), and the buffer
+// outlives `both`, which joins both halves before returning.
+unsafe impl Send for Shared {}
+unsafe impl Sync for Shared {}
+
+impl Shared {
+    fn new(v: &mut [f32]) -> Self {
+        Self(v.as_mut_ptr(), v.len())
+    }
+    /// The range `[start, start + len)`.
+    ///
+    /// # Safety
+    /// No two live results may overlap, and the buffer must outlive them.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn range(&self, start: usize, len: usize) -> &mut [f32] {
+        assert!(
+            start + len <= self.1,
+            "fused conv: a half's range is out of bounds"
+        );
+        // SAFETY: in bounds (checked), and the caller guarantees exclusivity.
+        unsafe { std::slice::from_raw_parts_mut(self.0.add(start), len) }
+    }
+}
+
+/// Forward on host images: patches (im2col), `relu(cols x W^T + b)`, returned
+/// `[N, O, OH, OW]`, and the tape; each half of the batch on its own thread.
+pub(crate) fn forward(d: &ConvDims, images: Frames<'_>, w: &[f32], b: &[f32]) -> (Vec<f32>, Tape) {
     let (rows, k, o, p) = (d.rows(), d.patch(), d.o, d.positions());
-    assert_eq!(cols.len(), rows * k, "fused conv: patches");
+    let per = d.c * d.h * d.w;
+    assert_eq!(images.len(), d.n * per, "fused conv: input size");
     assert_eq!(w.len(), o * k, "fused conv: weight");
     assert_eq!(b.len(), o, "fused conv: bias");
-    let mut y = scratch::zeros(rows * o);
-    matmul(
-        rows,
-        o,
-        k,
-        &mut y,
-        false,
-        View::rows(&cols, k),
-        View::transposed(w, k),
-    );
+    // Written in full below (patches, then the GEMM without reading its destination).
+    let mut cols = scratch::reuse(rows * k);
+    let mut y = scratch::reuse(rows * o);
     let mut out = vec![0.0f32; rows * o];
-    for img in 0..d.n {
-        let dst = &mut out[img * o * p..(img + 1) * o * p];
-        for pos in 0..p {
-            let src = &mut y[(img * p + pos) * o..(img * p + pos + 1) * o];
-            for (ch, v) in src.iter_mut().enumerate() {
-                *v = (*v + b[ch]).max(0.0);
-                dst[ch * p + pos] = *v;
+    let (c_all, y_all, o_all) = (
+        Shared::new(&mut cols),
+        Shared::new(&mut y),
+        Shared::new(&mut out),
+    );
+    let parts = halves(d.n);
+    both(rows * k * o, |h| {
+        let (start, n) = parts[h];
+        if n == 0 {
+            return;
+        }
+        let r = n * p;
+        // SAFETY: the halves cover disjoint whole images of each buffer.
+        let (cols, y, out) = unsafe {
+            (
+                c_all.range(start * p * k, r * k),
+                y_all.range(start * p * o, r * o),
+                o_all.range(start * o * p, n * o * p),
+            )
+        };
+        crate::cnn::im2col_slice(
+            images_of(images, start, n, per),
+            [n, d.c, d.h, d.w],
+            d.kernel,
+            d.stride,
+            cols,
+        );
+        matmul(
+            r,
+            o,
+            k,
+            y,
+            false,
+            View::rows(cols, k),
+            View::transposed(w, k),
+        );
+        for img in 0..n {
+            let dst = &mut out[img * o * p..(img + 1) * o * p];
+            for pos in 0..p {
+                let src = &mut y[(img * p + pos) * o..(img * p + pos + 1) * o];
+                for (ch, v) in src.iter_mut().enumerate() {
+                    *v = (*v + b[ch]).max(0.0);
+                    dst[ch * p + pos] = *v;
+                }
             }
         }
-    }
+    });
     (out, Tape { cols, y })
 }
 
@@ -150,7 +246,8 @@ pub(crate) struct ConvGrads {
 }
 
 /// Backward on host slices from the output's gradient `[N, O, OH, OW]`; the input's gradient
-/// only when `w_for_input` is given.
+/// only when `w_for_input` is given. Each half of the batch on its own thread; the halves'
+/// weight and bias gradients are summed in a fixed order.
 pub(crate) fn backward(
     d: &ConvDims,
     tape: &Tape,
@@ -159,50 +256,85 @@ pub(crate) fn backward(
 ) -> ConvGrads {
     let (rows, k, o, p) = (d.rows(), d.patch(), d.o, d.positions());
     assert_eq!(d_out.len(), rows * o, "fused conv: output gradient");
-    // The gradient at the pre-activation, in the GEMM's layout `[N * OH * OW, O]`.
+    let per = d.c * d.h * d.w;
     let mut dz = scratch::zeros(rows * o);
-    let mut db = vec![0.0f32; o];
-    for img in 0..d.n {
-        let src = &d_out[img * o * p..(img + 1) * o * p];
-        for pos in 0..p {
-            let row = img * p + pos;
-            let y = &tape.y[row * o..(row + 1) * o];
-            let dst = &mut dz[row * o..(row + 1) * o];
-            for ch in 0..o {
-                if y[ch] > 0.0 {
-                    let g = src[ch * p + pos];
-                    dst[ch] = g;
-                    db[ch] += g;
+    let mut dw_parts = [vec![0.0f32; o * k], vec![0.0f32; o * k]];
+    let mut db_parts = [vec![0.0f32; o], vec![0.0f32; o]];
+    let mut dx = w_for_input.map(|_| vec![0.0f32; d.n * per]);
+    let mut dcols = if w_for_input.is_some() {
+        scratch::reuse(rows * k)
+    } else {
+        Vec::new()
+    };
+    let dz_all = Shared::new(&mut dz);
+    let dcols_all = Shared::new(&mut dcols);
+    let dx_all = dx.as_mut().map(|v| Shared::new(v));
+    let [dw0, dw1] = &mut dw_parts;
+    let [db0, db1] = &mut db_parts;
+    let (dw_s, db_s) = (
+        [Shared::new(dw0), Shared::new(dw1)],
+        [Shared::new(db0), Shared::new(db1)],
+    );
+    let parts = halves(d.n);
+    both(rows * k * o, |h| {
+        let (start, n) = parts[h];
+        if n == 0 {
+            return;
+        }
+        let r = n * p;
+        // SAFETY: each half touches its own images' rows, and its own dw / db buffers.
+        let (dz, dw, db) = unsafe {
+            (
+                dz_all.range(start * p * o, r * o),
+                dw_s[h].range(0, o * k),
+                db_s[h].range(0, o),
+            )
+        };
+        let src_all = &d_out[start * o * p..(start + n) * o * p];
+        let y_all = &tape.y[start * p * o..(start + n) * p * o];
+        for img in 0..n {
+            let src = &src_all[img * o * p..(img + 1) * o * p];
+            for pos in 0..p {
+                let row = img * p + pos;
+                let y = &y_all[row * o..(row + 1) * o];
+                let dst = &mut dz[row * o..(row + 1) * o];
+                for ch in 0..o {
+                    if y[ch] > 0.0 {
+                        let g = src[ch * p + pos];
+                        dst[ch] = g;
+                        db[ch] += g;
+                    }
                 }
             }
         }
-    }
-    let mut dw = vec![0.0f32; o * k];
-    matmul(
-        o,
-        k,
-        rows,
-        &mut dw,
-        false,
-        View::transposed(&dz, o),
-        View::rows(&tape.cols, k),
-    );
-    let dx = w_for_input.map(|w| {
-        let mut dcols = scratch::zeros(rows * k);
+        let cols = &tape.cols[start * p * k..(start + n) * p * k];
         matmul(
-            rows,
-            k,
             o,
-            &mut dcols,
+            k,
+            r,
+            dw,
             false,
-            View::rows(&dz, o),
-            View::rows(w, k),
+            View::transposed(dz, o),
+            View::rows(cols, k),
         );
-        let dx = col2im(&dcols, d);
-        scratch::give(dcols);
-        dx
+        if let (Some(w), Some(dx_all)) = (w_for_input, dx_all) {
+            // SAFETY: as above, this half's images only.
+            let (dcols, dx) = unsafe {
+                (
+                    dcols_all.range(start * p * k, r * k),
+                    dx_all.range(start * per, n * per),
+                )
+            };
+            matmul(r, k, o, dcols, false, View::rows(dz, o), View::rows(w, k));
+            col2im_into(dcols, d, n, dx);
+        }
     });
     scratch::give(dz);
+    scratch::give(dcols);
+    let [mut dw, dw1] = dw_parts;
+    dw.iter_mut().zip(&dw1).for_each(|(a, b)| *a += b);
+    let [mut db, db1] = db_parts;
+    db.iter_mut().zip(&db1).for_each(|(a, b)| *a += b);
     ConvGrads {
         w: dw,
         b: db,
@@ -344,14 +476,14 @@ pub(crate) fn conv_relu(conv: &Conv2d, x: &Tensor<4>) -> Option<Tensor<4>> {
             else {
                 return None;
             };
-            let cols = im2col(Frames::F32(slice(&hx)), &d);
+            let images = Frames::F32(slice(&hx));
             let out = match ConvBackward
                 .prepare::<NoCheckpointing>([x.node(), w.node(), b.node()])
                 .compute_bound()
                 .stateful()
             {
                 OpsKind::Tracked(prep) => {
-                    let (out, tape) = forward(&d, cols, slice(&hw), slice(&hb));
+                    let (out, tape) = forward(&d, images, slice(&hw), slice(&hb));
                     let state = ConvState {
                         dims: d,
                         tape: Arc::new(tape),
@@ -360,7 +492,7 @@ pub(crate) fn conv_relu(conv: &Conv2d, x: &Tensor<4>) -> Option<Tensor<4>> {
                     prep.finish(state, flex_tensor(out, out_shape))
                 }
                 OpsKind::UnTracked(prep) => {
-                    let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
+                    let (out, _) = forward(&d, images, slice(&hw), slice(&hb));
                     prep.finish(flex_tensor(out, out_shape))
                 }
             };
@@ -370,8 +502,7 @@ pub(crate) fn conv_relu(conv: &Conv2d, x: &Tensor<4>) -> Option<Tensor<4>> {
             let [Some(hx), Some(hw), Some(hb)] = all.each_ref().map(contiguous) else {
                 return None;
             };
-            let cols = im2col(Frames::F32(slice(&hx)), &d);
-            let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
+            let (out, _) = forward(&d, Frames::F32(slice(&hx)), slice(&hw), slice(&hb));
             Some(Tensor::from_primitive::<Flex>(flex_tensor(out, out_shape)))
         }
     }
@@ -397,14 +528,13 @@ pub(crate) fn conv_relu_host(
             let [Some(hw), Some(hb)] = [w.primitive(), b.primitive()].map(contiguous) else {
                 return None;
             };
-            let cols = im2col(images, &d);
             let out = match DataConvBackward
                 .prepare::<NoCheckpointing>([w.node(), b.node()])
                 .compute_bound()
                 .stateful()
             {
                 OpsKind::Tracked(prep) => {
-                    let (out, tape) = forward(&d, cols, slice(&hw), slice(&hb));
+                    let (out, tape) = forward(&d, images, slice(&hw), slice(&hb));
                     let state = ConvState {
                         dims: d,
                         tape: Arc::new(tape),
@@ -413,7 +543,7 @@ pub(crate) fn conv_relu_host(
                     prep.finish(state, flex_tensor(out, out_shape))
                 }
                 OpsKind::UnTracked(prep) => {
-                    let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
+                    let (out, _) = forward(&d, images, slice(&hw), slice(&hb));
                     prep.finish(flex_tensor(out, out_shape))
                 }
             };
@@ -423,8 +553,7 @@ pub(crate) fn conv_relu_host(
             let [Some(hw), Some(hb)] = all.each_ref().map(contiguous) else {
                 return None;
             };
-            let cols = im2col(images, &d);
-            let (out, _) = forward(&d, cols, slice(&hw), slice(&hb));
+            let (out, _) = forward(&d, images, slice(&hw), slice(&hb));
             Some(Tensor::from_primitive::<Flex>(flex_tensor(out, out_shape)))
         }
     }
@@ -584,13 +713,13 @@ mod tests {
         let b = random(&mut rng, 3, 0.2);
         let weights = random(&mut rng, d.rows() * d.o, 1.0);
         let loss = |x: &[f32], w: &[f32], b: &[f32]| -> f64 {
-            let (out, _) = forward(&d, im2col(Frames::F32(x), &d), w, b);
+            let (out, _) = forward(&d, Frames::F32(x), w, b);
             out.iter()
                 .zip(&weights)
                 .map(|(a, c)| f64::from(*a) * f64::from(*c))
                 .sum()
         };
-        let (_, tape) = forward(&d, im2col(Frames::F32(&x), &d), &w, &b);
+        let (_, tape) = forward(&d, Frames::F32(&x), &w, &b);
         let g = backward(&d, &tape, &weights, Some(&w));
         let eps = 1e-3f32;
         let check = |what: &str, analytic: &[f32], which: usize| {
@@ -613,6 +742,38 @@ mod tests {
         check("x", g.x.as_ref().unwrap(), 0);
         check("w", &g.w, 1);
         check("b", &g.b, 2);
+    }
+
+    #[test]
+    fn one_thread_and_two_give_the_same_bits() {
+        // The halves are fixed by the batch, not by the pool, so a machine with one core
+        // trains exactly as one with two.
+        let d = ConvDims {
+            n: 41,
+            c: 3,
+            h: 40,
+            w: 40,
+            o: 64,
+            kernel: [6, 6],
+            stride: [3, 3],
+        };
+        // Large enough for the two halves to run on two threads.
+        assert!(d.rows() * d.patch() * d.o >= PARALLEL_MACS);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
+        let x = random(&mut rng, 41 * 3 * 40 * 40, 1.0);
+        let w = random(&mut rng, 64 * 3 * 36, 1.0);
+        let b = random(&mut rng, 64, 0.2);
+        let g = random(&mut rng, d.rows() * d.o, 1.0);
+        let run = || {
+            let (out, tape) = forward(&d, Frames::F32(&x), &w, &b);
+            let grads = backward(&d, &tape, &g, Some(&w));
+            (out, grads.w, grads.b, grads.x.unwrap())
+        };
+        let two = run();
+        SEQUENTIAL.store(true, std::sync::atomic::Ordering::Relaxed);
+        let one = run();
+        SEQUENTIAL.store(false, std::sync::atomic::Ordering::Relaxed);
+        assert_eq!(one, two);
     }
 
     #[test]

@@ -13,9 +13,27 @@ const MAX_FLOATS: usize = 64 << 20;
 
 static POOL: Mutex<Vec<Vec<f32>>> = Mutex::new(Vec::new());
 
-/// An empty buffer with room for at least `len` values (contents unspecified: clear, then
-/// fill it).
+/// A buffer of `len` values whose contents are whatever it held before (for outputs that are
+/// written in full: no zeroing pass).
+pub(crate) fn reuse(len: usize) -> Vec<f32> {
+    let mut v = pick(len);
+    if v.len() >= len {
+        v.truncate(len);
+    } else {
+        v.resize(len, 0.0);
+    }
+    v
+}
+
+/// An empty buffer with room for at least `len` values.
 pub(crate) fn take(len: usize) -> Vec<f32> {
+    let mut v = pick(len);
+    v.clear();
+    v
+}
+
+/// The smallest pooled buffer that fits, its old contents kept, or a new empty one.
+fn pick(len: usize) -> Vec<f32> {
     let mut pool = POOL.lock().unwrap_or_else(|e| e.into_inner());
     // The smallest buffer that fits.
     let best = pool
@@ -25,11 +43,7 @@ pub(crate) fn take(len: usize) -> Vec<f32> {
         .min_by_key(|(_, v)| v.capacity())
         .map(|(i, _)| i);
     match best {
-        Some(i) => {
-            let mut v = pool.swap_remove(i);
-            v.clear();
-            v
-        }
+        Some(i) => pool.swap_remove(i),
         None => Vec::with_capacity(len),
     }
 }
