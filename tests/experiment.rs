@@ -298,3 +298,35 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
             .is_file()
     );
 }
+
+/// A run that stopped before its first checkpoint (killed in update 1, a missing Python, a
+/// bad coefficient) is not a dead end: the same command starts it again, and so does
+/// `--resume`; what the lost attempt logged is dropped; a different run is still refused.
+#[test]
+fn a_run_that_stopped_before_its_first_checkpoint_starts_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut exp = Experiment::new(Game::Catch, Algo::Gbac);
+    exp.train.total_timesteps = 2048;
+    exp.eval_episodes = 2;
+    for resume in [false, true] {
+        let run_dir = dir.path().join(format!("run-{resume}"));
+        // What a run leaves when it dies in its first update: its settings and a partial
+        // metrics line, no checkpoint.
+        exp.save(&run_dir).unwrap();
+        std::fs::write(run_dir.join("metrics.jsonl"), "{\"update\":1,\"global_st").unwrap();
+        let summary = exp.train(&run_dir, resume).unwrap();
+        assert_eq!(summary.global_step, 2048, "resume {resume}");
+        assert!(run_dir.join("latest.ckpt").is_file());
+        let metrics = std::fs::read_to_string(run_dir.join("metrics.jsonl")).unwrap();
+        assert_eq!(metrics.lines().count() as u64, summary.updates);
+        for line in metrics.lines() {
+            serde_json::from_str::<serde_json::Value>(line).unwrap();
+        }
+    }
+    let run_dir = dir.path().join("other");
+    exp.save(&run_dir).unwrap();
+    let mut other = exp.clone();
+    other.glimpse = 8;
+    let err = other.train(&run_dir, false).unwrap_err().to_string();
+    assert!(err.contains("stopped before its first checkpoint"), "{err}");
+}

@@ -462,7 +462,38 @@ impl Experiment {
     /// diverging loss (the run stops with its last good checkpoint kept).
     pub fn train(&self, dir: &Path, resume: bool) -> Result<TrainSummary> {
         self.validate()?;
-        if resume {
+        let run = RunDir::new(dir);
+        let mut resume = resume;
+        if dir.join(EXPERIMENT_FILE).is_file() && !run.latest().is_file() {
+            // A run that stopped before its first checkpoint (killed in its first update, a
+            // missing Python, a bad coefficient) left its settings and nothing to continue:
+            // the same command, or --resume, starts it again instead of a dead end.
+            let saved = Experiment::load(dir)?;
+            if saved != *self {
+                return Err(format!(
+                    "{} holds a run with other settings ({}) that stopped before its first \
+                     checkpoint: start it again with its own settings (`--run-dir {} --resume`), \
+                     or choose another --run-dir",
+                    dir.display(),
+                    saved.summary_line(),
+                    dir.display()
+                )
+                .into());
+            }
+            println!(
+                "{} holds a run that stopped before its first checkpoint: starting it again \
+                 from scratch",
+                dir.display()
+            );
+            for stale in [run.metrics(), run.episodes()] {
+                match std::fs::remove_file(&stale) {
+                    Ok(()) => {}
+                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                    Err(e) => return Err(format!("{}: {e}", stale.display()).into()),
+                }
+            }
+            resume = false;
+        } else if resume {
             let saved = Experiment::load(dir)?;
             if saved != *self {
                 return Err(format!(
@@ -475,7 +506,7 @@ impl Experiment {
                 .into());
             }
         } else {
-            if dir.join(EXPERIMENT_FILE).is_file() || RunDir::new(dir).latest().is_file() {
+            if dir.join(EXPERIMENT_FILE).is_file() || run.latest().is_file() {
                 return Err(format!(
                     "{} already holds a run: continue it with --run-dir {} --resume, or \
                      choose another --run-dir",
