@@ -248,7 +248,11 @@ impl RunArgs {
 pub fn main(game: Game) -> ExitCode {
     let cli = Cli::parse();
     match run(game, cli) {
-        Ok(()) => ExitCode::SUCCESS,
+        // A run a signal stopped (with its checkpoint) is not a success: 130 / 143.
+        Ok(()) => match super::stopped_by_signal() {
+            Some(sig) => ExitCode::from((128 + sig) as u8),
+            None => ExitCode::SUCCESS,
+        },
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::FAILURE
@@ -373,8 +377,11 @@ fn train_and_test(exp: &Experiment, dir: &Path, resume: bool) -> Result<()> {
     let summary = exp.train(dir, resume)?;
     println!("\n{summary:?}");
     if summary.interrupted {
+        let why = super::stopped_by_signal().map_or("interrupted".to_string(), |sig| {
+            format!("stopped by {}", super::signal_name(sig))
+        });
         println!(
-            "interrupted: the last checkpoint is in {}; continue with --run-dir {} --resume",
+            "{why}: the last checkpoint is in {}; continue with --run-dir {} --resume",
             dir.display(),
             dir.display()
         );
