@@ -99,7 +99,7 @@ pub struct RunArgs {
     /// Seed of weights, environments and sampling.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// The run directory (default: runs/<game>-<algo>-<glimpse>-s<seed>).
+    /// The run directory (default: `runs/<game>-<algo>-<glimpse>-s<seed>`).
     #[arg(long)]
     pub run_dir: Option<PathBuf>,
     /// Continue the run in --run-dir (with the settings it was started with).

@@ -255,7 +255,7 @@ struct GbacSettings {
     cnn: CnnConfig,
 }
 
-/// The GBAC model (see the [module docs](self)); drive it through [`Agent`].
+/// The GBAC model (see [`GbacConfig`]); drive it through [`Agent`].
 #[derive(Module, Debug)]
 pub struct Gbac {
     /// Glimpse network: CNN and FC to `h_g`.
