@@ -259,6 +259,7 @@ pub(crate) fn im2col_into(
 ///
 /// # Panics
 /// If `out` has another length.
+#[cfg(feature = "flex")]
 pub(crate) fn im2col_slice(
     images: Frames<'_>,
     [n, c, h, w]: [usize; 4],

@@ -15,12 +15,12 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::{Autodiff, Flex};
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
-use burn::tensor::{DType, Tensor, TensorData};
+use burn::tensor::Tensor;
 use burn_flex::FlexTensor;
 
-use super::Inputs;
 use super::gemm::{View, matmul};
 use super::scratch;
+use super::{Inputs, contiguous, flex_tensor, slice};
 use crate::frames::Frames;
 
 type Ad = Autodiff<Flex>;
@@ -342,26 +342,6 @@ pub(crate) fn backward(
     }
 }
 
-fn flex_tensor<const D: usize>(values: Vec<f32>, shape: [usize; D]) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(values, shape))
-}
-
-fn contiguous(t: &FlexTensor) -> Option<FlexTensor> {
-    if t.dtype() != DType::F32 {
-        return None;
-    }
-    Some(if t.as_slice::<f32>().is_some() {
-        t.clone()
-    } else {
-        t.to_contiguous()
-    })
-}
-
-fn slice(t: &FlexTensor) -> &[f32] {
-    t.as_slice::<f32>()
-        .expect("fused conv: a contiguous f32 tensor")
-}
-
 /// The layer's sizes on an input `[N, C, H, W]`, or `None` when the fused op does not cover
 /// it (padding, dilation, groups, no bias, a kernel larger than the input).
 fn dims_of(conv: &Conv2d, shape: [usize; 4]) -> Option<ConvDims> {
@@ -564,6 +544,7 @@ mod tests {
     use super::*;
     use crate::init::conv2d;
     use burn::tensor::Device;
+    use burn::tensor::TensorData;
     use burn::tensor::activation::relu;
     use rand::rngs::Xoshiro256PlusPlus;
     use rand::{RngExt, SeedableRng};

@@ -14,11 +14,11 @@ use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::{Autodiff, Flex};
-use burn::tensor::{DType, Tensor, TensorData};
+use burn::tensor::Tensor;
 use burn_flex::FlexTensor;
 
-use super::Inputs;
 use super::gemm::{View, matmul};
+use super::{Inputs, contiguous, flex_tensor, slice};
 
 /// The sizes of one sequence.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -243,28 +243,6 @@ pub(crate) fn backward(d: Dims, tape: &Tape, w: &[f32], d_out: &[f32], want_w: b
     }
 }
 
-fn flex_tensor(values: Vec<f32>, shape: [usize; 2]) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(values, shape))
-}
-
-/// A contiguous `f32` flex tensor (a copy only when it is strided), or `None` for any other
-/// dtype.
-fn contiguous(t: &FlexTensor) -> Option<FlexTensor> {
-    if t.dtype() != DType::F32 {
-        return None;
-    }
-    Some(if t.as_slice::<f32>().is_some() {
-        t.clone()
-    } else {
-        t.to_contiguous()
-    })
-}
-
-fn slice(t: &FlexTensor) -> &[f32] {
-    t.as_slice::<f32>()
-        .expect("fused LSTM: a contiguous f32 tensor")
-}
-
 #[derive(Debug, Clone)]
 struct LstmState {
     dims: Dims,
@@ -387,6 +365,7 @@ mod tests {
     use super::*;
     use crate::lstm::{FusedLstm, LstmConfig, LstmState};
     use burn::tensor::Device;
+    use burn::tensor::TensorData;
     use rand::rngs::Xoshiro256PlusPlus;
     use rand::{RngExt, SeedableRng};
 

@@ -61,6 +61,36 @@ pub(crate) enum Inputs<const N: usize> {
     Plain([burn_flex::FlexTensor; N]),
 }
 
+/// A flex tensor that owns `values` (no copy) in `shape`.
+#[cfg(feature = "flex")]
+pub(crate) fn flex_tensor<const D: usize>(
+    values: Vec<f32>,
+    shape: [usize; D],
+) -> burn_flex::FlexTensor {
+    burn_flex::FlexTensor::from_data(burn::tensor::TensorData::new(values, shape))
+}
+
+/// A contiguous `f32` flex tensor (a copy only when it is strided), or `None` for any other
+/// dtype.
+#[cfg(feature = "flex")]
+pub(crate) fn contiguous(t: &burn_flex::FlexTensor) -> Option<burn_flex::FlexTensor> {
+    if t.dtype() != burn::tensor::DType::F32 {
+        return None;
+    }
+    Some(if t.as_slice::<f32>().is_some() {
+        t.clone()
+    } else {
+        t.to_contiguous()
+    })
+}
+
+/// The values of a tensor [`contiguous`] returned.
+#[cfg(feature = "flex")]
+pub(crate) fn slice(t: &burn_flex::FlexTensor) -> &[f32] {
+    t.as_slice::<f32>()
+        .expect("fused op: a contiguous f32 tensor")
+}
+
 /// burn-flex's autodiff tensor primitive.
 #[cfg(feature = "flex")]
 type AdTensor = <burn::backend::Autodiff<burn::backend::Flex> as burn::backend::BackendTypes>::FloatTensorPrimitive;
