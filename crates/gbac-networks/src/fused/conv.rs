@@ -437,6 +437,32 @@ impl Backward<Flex, 2> for DataConvBackward {
     }
 }
 
+/// The forward of an autodiff layer: with a tape kept for the backward when some input
+/// needs a gradient, without one otherwise.
+fn run_tracked<BO: Backward<Flex, N, State = ConvState>, const N: usize>(
+    kind: OpsKind<BO, Flex, ConvState, NoCheckpointing, N>,
+    d: &ConvDims,
+    images: Frames<'_>,
+    w: FlexTensor,
+    b: &FlexTensor,
+) -> Tensor<4> {
+    let [oh, ow] = d.out_hw();
+    let out_shape = [d.n, d.o, oh, ow];
+    let (out, tape) = forward(d, images, slice(&w), slice(b));
+    let out = match kind {
+        OpsKind::Tracked(prep) => {
+            let state = ConvState {
+                dims: *d,
+                tape: Arc::new(tape),
+                w,
+            };
+            prep.finish(state, flex_tensor(out, out_shape))
+        }
+        OpsKind::UnTracked(prep) => prep.finish(flex_tensor(out, out_shape)),
+    };
+    Tensor::from_primitive::<Ad>(out)
+}
+
 /// `relu(conv.forward(x))` as one operation when `x` and the layer live on burn-flex (with
 /// or without autodiff); `None` (take the plain path) otherwise.
 pub(crate) fn conv_relu(conv: &Conv2d, x: &Tensor<4>) -> Option<Tensor<4>> {
@@ -457,26 +483,11 @@ pub(crate) fn conv_relu(conv: &Conv2d, x: &Tensor<4>) -> Option<Tensor<4>> {
                 return None;
             };
             let images = Frames::F32(slice(&hx));
-            let out = match ConvBackward
+            let kind = ConvBackward
                 .prepare::<NoCheckpointing>([x.node(), w.node(), b.node()])
                 .compute_bound()
-                .stateful()
-            {
-                OpsKind::Tracked(prep) => {
-                    let (out, tape) = forward(&d, images, slice(&hw), slice(&hb));
-                    let state = ConvState {
-                        dims: d,
-                        tape: Arc::new(tape),
-                        w: hw,
-                    };
-                    prep.finish(state, flex_tensor(out, out_shape))
-                }
-                OpsKind::UnTracked(prep) => {
-                    let (out, _) = forward(&d, images, slice(&hw), slice(&hb));
-                    prep.finish(flex_tensor(out, out_shape))
-                }
-            };
-            Some(Tensor::from_primitive::<Ad>(out))
+                .stateful();
+            Some(run_tracked(kind, &d, images, hw, &hb))
         }
         Inputs::Plain(all) => {
             let [Some(hx), Some(hw), Some(hb)] = all.each_ref().map(contiguous) else {
@@ -508,26 +519,11 @@ pub(crate) fn conv_relu_host(
             let [Some(hw), Some(hb)] = [w.primitive(), b.primitive()].map(contiguous) else {
                 return None;
             };
-            let out = match DataConvBackward
+            let kind = DataConvBackward
                 .prepare::<NoCheckpointing>([w.node(), b.node()])
                 .compute_bound()
-                .stateful()
-            {
-                OpsKind::Tracked(prep) => {
-                    let (out, tape) = forward(&d, images, slice(&hw), slice(&hb));
-                    let state = ConvState {
-                        dims: d,
-                        tape: Arc::new(tape),
-                        w: hw,
-                    };
-                    prep.finish(state, flex_tensor(out, out_shape))
-                }
-                OpsKind::UnTracked(prep) => {
-                    let (out, _) = forward(&d, images, slice(&hw), slice(&hb));
-                    prep.finish(flex_tensor(out, out_shape))
-                }
-            };
-            Some(Tensor::from_primitive::<Ad>(out))
+                .stateful();
+            Some(run_tracked(kind, &d, images, hw, &hb))
         }
         Inputs::Plain(all) => {
             let [Some(hw), Some(hb)] = all.each_ref().map(contiguous) else {
