@@ -262,7 +262,10 @@ fn main() {
         } else if name.starts_with("ppo-lstm") {
             bench_model(&mut c, name, PpoLstmConfig::atari(6).init(&device).unwrap());
         } else {
-            let config = PpoConfig::new(4, 84, 84, ActionSpec::Discrete(6));
+            let config = PpoConfig::new(
+                gbac::networks::FrameShape::new(4, 84, 84),
+                ActionSpec::Discrete(6),
+            );
             bench_model(&mut c, name, config.init(&device).unwrap());
         }
         if name.starts_with("gbac") {

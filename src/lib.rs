@@ -33,6 +33,10 @@ pub mod device;
 #[cfg(feature = "runner")]
 pub mod experiment;
 
+/// The shared vocabulary: frame shapes, action spaces, actions (re-export of
+/// [`gbac_spaces`]).
+pub use gbac_spaces as spaces;
+
 /// Environments: the `Env` and `VecEnv` traits, wrappers, native tasks (re-export of
 /// [`gbac_envs`]).
 pub use gbac_envs as envs;

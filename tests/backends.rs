@@ -13,11 +13,15 @@ use rand::rngs::Xoshiro256PlusPlus;
 const TOLERANCE: f32 = 1e-4;
 
 fn config() -> GbacConfig {
-    GbacConfig::new(1, 48, 32, 12, 2, ActionSpec::Discrete(3))
-        .with_h_g(64)
-        .with_h_l(32)
-        .with_lstm_hidden(32)
-        .with_locator_hidden(16)
+    GbacConfig::new(
+        gbac::networks::FrameShape::new(1, 48, 32),
+        gbac::networks::RetinaConfig::new(12, 2),
+        ActionSpec::Discrete(3),
+    )
+    .with_h_g(64)
+    .with_h_l(32)
+    .with_lstm_hidden(32)
+    .with_locator_hidden(16)
 }
 
 /// The same GBAC weights give the same values and greedy actions and locations on wgpu as

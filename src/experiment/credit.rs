@@ -200,24 +200,20 @@ impl Settings {
 
     fn gbac_config(&self) -> GbacConfig {
         let (h, w, g, p, a) = self.task.shape();
-        GbacConfig::new(1, h, w, g, p, ActionSpec::Discrete(a))
-            .with_h_g(64)
-            .with_h_l(32)
-            .with_lstm_hidden(32)
-            .with_locator_hidden(16)
-            .with_location_sigma(self.sigma)
-            .with_learn_location_sigma(self.learn_sigma)
-            .with_locator_gain(self.locator_gain)
+        GbacConfig::small(
+            FrameShape::new(1, h, w),
+            RetinaConfig::new(g, p),
+            ActionSpec::Discrete(a),
+        )
+        .with_location_sigma(self.sigma)
+        .with_learn_location_sigma(self.learn_sigma)
+        .with_locator_gain(self.locator_gain)
     }
 
     fn random_config(&self, fixed: bool) -> PpoRandomConfig {
-        let (h, w, g, p, a) = self.task.shape();
-        PpoRandomConfig::new(1, h, w, g, p, ActionSpec::Discrete(a))
-            .with_h_g(64)
-            .with_lstm_hidden(32)
-            .with_fixed_location(
-                fixed.then(|| self.fixed_at.unwrap_or(self.task.target_location())),
-            )
+        PpoRandomConfig::matching(&self.gbac_config()).with_fixed_location(
+            fixed.then(|| self.fixed_at.unwrap_or(self.task.target_location())),
+        )
     }
 
     /// Train `model` with `seed` (weights, envs and sampling), then test it.

@@ -38,7 +38,6 @@ use gbac_envs::wrappers::{EpisodeStatistics, FrameStack};
 use gbac_envs::{Env, ThreadedVecEnv, VecEnv};
 use gbac_glimpse::{FrameShape, Retina, RetinaConfig};
 use gbac_gym::{Backend, GymConfig};
-use gbac_networks::cnn::ConvLayer;
 use gbac_networks::{ActionSpec, Agent, GbacConfig, PpoConfig, PpoLstmConfig, PpoRandomConfig};
 use gbac_ppo::{CheckpointEvery, ProgressMode, RunDir, TrainConfig, TrainSummary, Trainer};
 use rand::SeedableRng;
@@ -321,68 +320,51 @@ impl Experiment {
     pub fn with_model<T: ModelTask>(&self, task: T) -> Result<T::Output> {
         let device = self.device.device()?.autodiff();
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(self.train.seed ^ 0x6762_6163_696e_6974);
-        let f = self.game.frame(self.resize);
-        let actions = self.game.actions();
-        let catch = self.game == Game::Catch;
-        let small_layers = || vec![ConvLayer::square(16, 4, 2), ConvLayer::square(32, 3, 2)];
+        let (gbac, ppo_lstm, ppo) = self.model_presets();
         match self.algo {
-            Algo::Gbac => {
-                let mut config = GbacConfig::new(
-                    f.channels,
-                    f.height,
-                    f.width,
-                    self.glimpse,
-                    self.patches,
-                    actions,
-                )
-                .with_location_sigma(self.location_sigma)
-                .with_learn_location_sigma(self.learn_location_sigma)
-                .with_detach_locator_input(self.detach_locator_input);
-                if catch {
-                    config = config
-                        .with_h_g(64)
-                        .with_h_l(32)
-                        .with_lstm_hidden(32)
-                        .with_locator_hidden(16);
-                } else if self.game == Game::CarRacing {
-                    config = config.with_h_g(512);
-                }
-                task.run(config.init_with_rng(&mut rng, &device)?, self)
-            }
-            Algo::PpoRandom => {
-                let mut config = PpoRandomConfig::new(
-                    f.channels,
-                    f.height,
-                    f.width,
-                    self.glimpse,
-                    self.patches,
-                    actions,
-                );
-                if catch {
-                    config = config.with_h_g(64).with_lstm_hidden(32);
-                } else if self.game == Game::CarRacing {
-                    config = config.with_h_g(512);
-                }
-                task.run(config.init_with_rng(&mut rng, &device)?, self)
-            }
-            Algo::PpoLstm => {
-                let mut config = PpoLstmConfig::new(f.channels, f.height, f.width, actions);
-                if catch {
-                    config = config
-                        .with_layers(Some(small_layers()))
-                        .with_hidden(64)
-                        .with_lstm_hidden(32);
-                }
-                task.run(config.init_with_rng(&mut rng, &device)?, self)
-            }
-            Algo::Ppo => {
-                let mut config = PpoConfig::new(4 * f.channels, f.height, f.width, actions);
-                if catch {
-                    config = config.with_layers(Some(small_layers())).with_hidden(64);
-                }
-                task.run(config.init_with_rng(&mut rng, &device)?, self)
-            }
+            Algo::Gbac => task.run(gbac.init_with_rng(&mut rng, &device)?, self),
+            Algo::PpoRandom => task.run(
+                PpoRandomConfig::matching(&gbac).init_with_rng(&mut rng, &device)?,
+                self,
+            ),
+            Algo::PpoLstm => task.run(ppo_lstm.init_with_rng(&mut rng, &device)?, self),
+            Algo::Ppo => task.run(ppo.init_with_rng(&mut rng, &device)?, self),
         }
+    }
+
+    /// The models' configurations for this game, frame and retina: the networks' presets
+    /// (Catch the small ones, CarRacing GBAC's `h_g` 512), GBAC's with this experiment's
+    /// sigma settings. PPO Random is [`PpoRandomConfig::matching`] GBAC's.
+    pub fn model_presets(&self) -> (GbacConfig, PpoLstmConfig, PpoConfig) {
+        let frame = self.game.frame(self.resize);
+        let retina = RetinaConfig::new(self.glimpse, self.patches);
+        let actions = self.game.actions();
+        let stacked = frame.with_channels(4 * frame.channels);
+        let (gbac, ppo_lstm, ppo) = match self.game {
+            Game::Catch => (
+                GbacConfig::small(frame, retina, actions),
+                PpoLstmConfig::small(frame, actions),
+                PpoConfig::small(stacked, actions),
+            ),
+            Game::CarRacing => (
+                GbacConfig {
+                    retina,
+                    ..GbacConfig::car_racing()
+                },
+                PpoLstmConfig::new(frame, actions),
+                PpoConfig::new(stacked, actions),
+            ),
+            Game::Pong | Game::SpaceInvaders => (
+                GbacConfig::new(frame, retina, actions),
+                PpoLstmConfig::new(frame, actions),
+                PpoConfig::new(stacked, actions),
+            ),
+        };
+        let gbac = gbac
+            .with_location_sigma(self.location_sigma)
+            .with_learn_location_sigma(self.learn_location_sigma)
+            .with_detach_locator_input(self.detach_locator_input);
+        (gbac, ppo_lstm, ppo)
     }
 
     /// `num_envs` environments of the game, with the model's frame stacking.

@@ -1,7 +1,7 @@
 //! The environment trait, gymnasium 1.x semantics in Rust.
 
 use crate::error::EnvError;
-use crate::space::{Action, ActionSpace, ObservationSpec};
+use crate::space::{Action, ActionSpace, FrameShape};
 
 /// Statistics of one finished episode (gymnasium's `info["episode"]`).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -37,7 +37,7 @@ impl Info {
 /// What [`Env::reset`] returns: the first observation of an episode.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Reset<'a> {
-    /// The frame, `[C, H, W]` as the environment's [`ObservationSpec`].
+    /// The frame, `[C, H, W]` as the environment's [`FrameShape`].
     pub observation: &'a [u8],
     /// Lives and the like.
     pub info: Info,
@@ -94,7 +94,7 @@ impl Step<'_> {
 /// ```
 pub trait Env: Send {
     /// Shape of the observations.
-    fn observation_spec(&self) -> ObservationSpec;
+    fn observation_spec(&self) -> FrameShape;
 
     /// The actions [`Env::step`] accepts.
     fn action_space(&self) -> &ActionSpace;
@@ -147,7 +147,7 @@ pub trait Env: Send {
 }
 
 impl<E: Env + ?Sized> Env for Box<E> {
-    fn observation_spec(&self) -> ObservationSpec {
+    fn observation_spec(&self) -> FrameShape {
         (**self).observation_spec()
     }
 

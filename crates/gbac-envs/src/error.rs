@@ -1,6 +1,6 @@
 //! The crate's error type.
 
-use crate::space::ActionSpace;
+use gbac_spaces::{ActionSpace, SpaceError};
 
 /// What can go wrong when building, resetting or stepping an environment.
 ///
@@ -48,4 +48,15 @@ pub enum EnvError {
     /// A saved state could not be taken or restored.
     #[error("environment state: {0}")]
     State(String),
+}
+
+impl From<SpaceError> for EnvError {
+    fn from(err: SpaceError) -> Self {
+        match err {
+            SpaceError::InvalidAction { value, space, hint } => {
+                Self::InvalidAction { value, space, hint }
+            }
+            other => Self::Config(other.to_string()),
+        }
+    }
 }

@@ -1,7 +1,7 @@
 //! Environments for gbac's agents, with gymnasium 1.x semantics in Rust.
 //!
 //! - [`Env`]: one environment; `u8` frames `[C, H, W]` described by an
-//!   [`ObservationSpec`], [`ActionSpace::Discrete`] or [`ActionSpace::Box`] actions.
+//!   [`FrameShape`], [`ActionSpace::Discrete`] or [`ActionSpace::Box`] actions.
 //! - [`VecEnv`] and [`ThreadedVecEnv`]: N environments stepped in parallel into one
 //!   contiguous `[N, C, H, W]` buffer that the retina reads in place, with same-step
 //!   autoreset and the final observation kept for truncation bootstrapping.
@@ -42,5 +42,5 @@ pub mod wrappers;
 
 pub use env::{Env, EpisodeStats, Info, Reset, Step};
 pub use error::EnvError;
-pub use space::{Action, ActionSpace, Actions, ObservationSpec};
+pub use space::{Action, ActionSpace, ActionSpec, Actions, FrameShape};
 pub use vec_env::{Parallelism, ThreadedVecEnv, VecEnv, VecStep};

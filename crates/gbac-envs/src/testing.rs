@@ -3,7 +3,7 @@
 
 use crate::env::{Env, Info, Reset, Step};
 use crate::error::EnvError;
-use crate::space::{Action, ActionSpace, ObservationSpec};
+use crate::space::{Action, ActionSpace, FrameShape};
 
 /// An action as [`ScriptedEnv`] recorded it.
 #[derive(Debug, Clone, PartialEq)]
@@ -24,9 +24,9 @@ pub enum RecordedAction {
 ///
 /// ```
 /// use gbac_envs::testing::ScriptedEnv;
-/// use gbac_envs::{Action, Env, ObservationSpec};
+/// use gbac_envs::{Action, Env, FrameShape};
 ///
-/// let mut env = ScriptedEnv::new(ObservationSpec::new(1, 2, 2), 3).with_rewards(vec![1.0, -2.0]);
+/// let mut env = ScriptedEnv::new(FrameShape::new(1, 2, 2), 3).with_rewards(vec![1.0, -2.0]);
 /// env.reset(Some(5)).unwrap();
 /// assert_eq!(env.step(Action::Discrete(0)).unwrap().reward, 1.0);
 /// assert_eq!(env.step(Action::Discrete(1)).unwrap().reward, -2.0);
@@ -35,7 +35,7 @@ pub enum RecordedAction {
 /// ```
 #[derive(Debug, Clone)]
 pub struct ScriptedEnv {
-    spec: ObservationSpec,
+    spec: FrameShape,
     space: ActionSpace,
     meanings: Vec<String>,
     episode_len: u64,
@@ -53,7 +53,7 @@ pub struct ScriptedEnv {
 impl ScriptedEnv {
     /// A scripted env of `spec` frames, `Discrete(4)` actions, episodes of `episode_len`
     /// steps and a reward of 1 per step.
-    pub fn new(spec: ObservationSpec, episode_len: u64) -> Self {
+    pub fn new(spec: FrameShape, episode_len: u64) -> Self {
         Self {
             spec,
             space: ActionSpace::Discrete(4),
@@ -124,7 +124,7 @@ impl ScriptedEnv {
 }
 
 impl Env for ScriptedEnv {
-    fn observation_spec(&self) -> ObservationSpec {
+    fn observation_spec(&self) -> FrameShape {
         self.spec
     }
 

@@ -6,7 +6,7 @@ use rayon::prelude::*;
 
 use crate::env::{Env, Info};
 use crate::error::EnvError;
-use crate::space::{ActionSpace, Actions, ObservationSpec};
+use crate::space::{ActionSpace, Actions, FrameShape};
 
 /// What [`VecEnv::step`] returns: one entry per environment, observations in one
 /// contiguous `[N, C, H, W]` buffer.
@@ -59,7 +59,7 @@ pub trait VecEnv {
     fn num_envs(&self) -> usize;
 
     /// Shape of one environment's observation.
-    fn observation_spec(&self) -> ObservationSpec;
+    fn observation_spec(&self) -> FrameShape;
 
     /// The action space every environment shares.
     fn action_space(&self) -> &ActionSpace;
@@ -182,7 +182,7 @@ fn step_slot<E: Env>(
 #[derive(Debug)]
 pub struct ThreadedVecEnv<E> {
     envs: Vec<E>,
-    spec: ObservationSpec,
+    spec: FrameShape,
     space: ActionSpace,
     observations: Vec<u8>,
     final_observations: Vec<u8>,
@@ -270,7 +270,7 @@ impl<E: Env> VecEnv for ThreadedVecEnv<E> {
         self.envs.len()
     }
 
-    fn observation_spec(&self) -> ObservationSpec {
+    fn observation_spec(&self) -> FrameShape {
         self.spec
     }
 
@@ -402,7 +402,7 @@ impl<V: VecEnv + ?Sized> VecEnv for Box<V> {
         (**self).num_envs()
     }
 
-    fn observation_spec(&self) -> ObservationSpec {
+    fn observation_spec(&self) -> FrameShape {
         (**self).observation_spec()
     }
 

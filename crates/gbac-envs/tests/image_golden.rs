@@ -2,7 +2,7 @@
 //! (`tests/fixtures/gbac-wrappers-golden.json` at the workspace root).
 
 use gbac_envs::wrappers::{AreaResize, Grayscale, GrayscaleMethod, Resize, gray_plane};
-use gbac_envs::{Env, ObservationSpec};
+use gbac_envs::{Env, FrameShape};
 use serde::Deserialize;
 
 #[derive(Deserialize)]
@@ -135,12 +135,12 @@ fn area_resize_to_84x84_matches_inter_area_exactly() {
 /// An env that shows one fixed RGB frame.
 struct Still {
     frame: Vec<u8>,
-    spec: ObservationSpec,
+    spec: FrameShape,
     space: gbac_envs::ActionSpace,
 }
 
 impl Env for Still {
-    fn observation_spec(&self) -> ObservationSpec {
+    fn observation_spec(&self) -> FrameShape {
         self.spec
     }
     fn action_space(&self) -> &gbac_envs::ActionSpace {
@@ -176,7 +176,7 @@ fn the_wrapped_stack_gives_the_same_frames_as_the_functions() {
         .iter()
         .find(|c| c.gray_resized_84x84.is_some())
         .unwrap();
-    let spec = ObservationSpec::new(3, case.height, case.width);
+    let spec = FrameShape::new(3, case.height, case.width);
     let still = Still {
         frame: case.rgb_planes(),
         spec,
@@ -184,7 +184,7 @@ fn the_wrapped_stack_gives_the_same_frames_as_the_functions() {
     };
     let gray = Grayscale::new(still, GrayscaleMethod::OpenCv).unwrap();
     let mut env = Resize::new(gray, [84, 84]).unwrap();
-    assert_eq!(env.observation_spec(), ObservationSpec::new(1, 84, 84));
+    assert_eq!(env.observation_spec(), FrameShape::new(1, 84, 84));
     let obs = env.reset(None).unwrap().observation.to_vec();
     let bad = mismatches(&obs, case.gray_resized_84x84.as_ref().unwrap());
     assert!(

@@ -1,7 +1,7 @@
 //! The native tasks: determinism, rules, reference returns, errors.
 
 use gbac_envs::native::{Catch, CatchConfig, Cue, CueConfig, Pursuit, PursuitConfig};
-use gbac_envs::{Action, ActionSpace, Env, EnvError, ObservationSpec};
+use gbac_envs::{Action, ActionSpace, Env, EnvError, FrameShape};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 
@@ -64,7 +64,7 @@ fn catch_renders_ball_paddle_and_distractors() {
     };
     let mut env = Catch::new(config).unwrap();
     let frame = env.reset(Some(4)).unwrap().observation.to_vec();
-    assert_eq!(env.observation_spec(), ObservationSpec::new(1, 210, 160));
+    assert_eq!(env.observation_spec(), FrameShape::new(1, 210, 160));
     let count = |v: u8| frame.iter().filter(|&&p| p == v).count();
     // Ball 4x4 + paddle 16x4 bright; three 4x4 dim distractors (they may overlap).
     assert_eq!(count(255), 16 + 64);

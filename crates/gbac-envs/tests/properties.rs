@@ -3,7 +3,7 @@
 use gbac_envs::native::{Catch, CatchConfig};
 use gbac_envs::testing::ScriptedEnv;
 use gbac_envs::wrappers::{AreaResize, ClipReward, EpisodeStatistics, FrameStack, MaxAndSkip};
-use gbac_envs::{Action, Env, ObservationSpec};
+use gbac_envs::{Action, Env, FrameShape};
 use proptest::prelude::*;
 
 proptest! {
@@ -36,12 +36,12 @@ proptest! {
         k in 1usize..5, skip in 1u32..5, episode_len in 1u64..12,
         actions in prop::collection::vec(0usize..4, 1..60),
     ) {
-        let env = ScriptedEnv::new(ObservationSpec::new(2, 3, 5), episode_len);
+        let env = ScriptedEnv::new(FrameShape::new(2, 3, 5), episode_len);
         let env = MaxAndSkip::new(EpisodeStatistics::new(env), skip).unwrap();
         let env = FrameStack::new(ClipReward::new(env), k).unwrap();
         let mut env = env;
         let spec = env.observation_spec();
-        prop_assert_eq!(spec, ObservationSpec::new(2 * k, 3, 5));
+        prop_assert_eq!(spec, FrameShape::new(2 * k, 3, 5));
         prop_assert_eq!(env.reset(Some(0)).unwrap().observation.len(), spec.len());
         for a in actions {
             let step = env.step(Action::Discrete(a)).unwrap();

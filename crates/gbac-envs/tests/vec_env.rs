@@ -3,10 +3,10 @@
 use gbac_envs::native::{Catch, CatchConfig};
 use gbac_envs::testing::{RecordedAction, ScriptedEnv};
 use gbac_envs::wrappers::EpisodeStatistics;
-use gbac_envs::{Actions, Env, EnvError, ObservationSpec, Parallelism, ThreadedVecEnv, VecEnv};
+use gbac_envs::{Actions, Env, EnvError, FrameShape, Parallelism, ThreadedVecEnv, VecEnv};
 
-fn spec() -> ObservationSpec {
-    ObservationSpec::new(1, 3, 4)
+fn spec() -> FrameShape {
+    FrameShape::new(1, 3, 4)
 }
 
 fn frame(episode: u64, t: u64) -> Vec<u8> {
@@ -188,7 +188,7 @@ fn errors_name_what_is_wrong() {
     assert!(ThreadedVecEnv::new(empty).is_err());
     let mixed = vec![
         ScriptedEnv::new(spec(), 5),
-        ScriptedEnv::new(ObservationSpec::new(1, 4, 4), 5),
+        ScriptedEnv::new(FrameShape::new(1, 4, 4), 5),
     ];
     let err = ThreadedVecEnv::new(mixed).unwrap_err();
     assert!(

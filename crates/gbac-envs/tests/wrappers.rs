@@ -7,10 +7,10 @@ use gbac_envs::wrappers::{
     GrayscaleMethod, MaxAndSkip, NoopReset, NormalizeReward, ObservationNormalizer, RunningMeanStd,
     TimeLimit, gray_plane, has_fire_action,
 };
-use gbac_envs::{Action, ActionSpace, Env, EnvError, ObservationSpec};
+use gbac_envs::{Action, ActionSpace, Env, EnvError, FrameShape};
 
-fn spec() -> ObservationSpec {
-    ObservationSpec::new(1, 2, 3)
+fn spec() -> FrameShape {
+    FrameShape::new(1, 2, 3)
 }
 
 fn frame(episode: u64, t: u64) -> Vec<u8> {
@@ -240,7 +240,7 @@ fn time_limit_truncates_and_resets_its_count() {
 #[test]
 fn frame_stack_keeps_the_last_k_frames_oldest_first() {
     let mut env = FrameStack::new(ScriptedEnv::new(spec(), 100), 3).unwrap();
-    assert_eq!(env.observation_spec(), ObservationSpec::new(3, 2, 3));
+    assert_eq!(env.observation_spec(), FrameShape::new(3, 2, 3));
     let reset = env.reset(None).unwrap().observation.to_vec();
     assert_eq!(reset, [frame(1, 0), frame(1, 0), frame(1, 0)].concat());
     env.step(NOOP).unwrap();
@@ -252,9 +252,9 @@ fn frame_stack_keeps_the_last_k_frames_oldest_first() {
 
 #[test]
 fn grayscale_converts_rgb_planes_and_refuses_other_shapes() {
-    let rgb = ObservationSpec::new(3, 2, 3);
+    let rgb = FrameShape::new(3, 2, 3);
     let mut env = Grayscale::new(ScriptedEnv::new(rgb, 10), GrayscaleMethod::OpenCv).unwrap();
-    assert_eq!(env.observation_spec(), ObservationSpec::new(1, 2, 3));
+    assert_eq!(env.observation_spec(), FrameShape::new(1, 2, 3));
     let gray = env.reset(None).unwrap().observation.to_vec();
     let planes: Vec<u8> = (0..18).map(|i| ScriptedEnv::frame_at(1, 0, i)).collect();
     // By hand, pixel 0: R = 31, G = 37, B = 43.

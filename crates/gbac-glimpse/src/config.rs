@@ -1,6 +1,7 @@
-//! Retina configuration and frame shapes.
+//! Retina configuration; frames are described by gbac-spaces' [`FrameShape`].
 
-use std::fmt;
+pub use gbac_spaces::FrameShape;
+use serde::{Deserialize, Serialize};
 
 /// How a glimpse is made: `num_patches` square patches centred on one location, patch `i`
 /// of side `glimpse_size * scale^i`, each average-pooled back to `glimpse_size x glimpse_size`.
@@ -13,7 +14,7 @@ use std::fmt;
 /// assert_eq!(config.patch_side(2), Some(160));
 /// assert_eq!(RetinaConfig::new(20, 2).with_scale(3).largest_side(), Some(60));
 /// ```
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct RetinaConfig {
     /// Side `g` of every pooled patch, in pixels.
     pub glimpse_size: usize,
@@ -64,51 +65,5 @@ impl RetinaConfig {
     /// ```
     pub fn pixels_per_glimpse(&self, channels: usize) -> usize {
         self.num_patches * channels * self.glimpse_size * self.glimpse_size
-    }
-}
-
-/// Shape `[channels, height, width]` of one frame, stored channel-major, row-major.
-///
-/// ```
-/// use gbac_glimpse::FrameShape;
-///
-/// let atari = FrameShape::new(1, 210, 160);
-/// assert_eq!(atari.len(), 33_600);
-/// assert_eq!(atari.to_string(), "1x210x160");
-/// ```
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct FrameShape {
-    /// Number of channels `C` (1 for gray frames).
-    pub channels: usize,
-    /// Height `H` in pixels (the axis of a location's `row`).
-    pub height: usize,
-    /// Width `W` in pixels (the axis of a location's `col`).
-    pub width: usize,
-}
-
-impl FrameShape {
-    /// A frame of `channels x height x width`.
-    pub fn new(channels: usize, height: usize, width: usize) -> Self {
-        Self {
-            channels,
-            height,
-            width,
-        }
-    }
-
-    /// Values in one frame, `C * H * W`.
-    pub fn len(&self) -> usize {
-        self.channels * self.height * self.width
-    }
-
-    /// Whether the frame holds no values.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-}
-
-impl fmt::Display for FrameShape {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}x{}x{}", self.channels, self.height, self.width)
     }
 }

@@ -23,14 +23,14 @@ type SharedWorker = Arc<Mutex<Worker>>;
 /// Which kind of game, and so which wrapper stack.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Game {
+pub enum GameKind {
     /// An ALE game (`PongNoFrameskip-v4`, `SpaceInvadersNoFrameskip-v4`, ...).
     Atari,
     /// Box2D `CarRacing-v3`, continuous actions.
     CarRacing,
 }
 
-impl Game {
+impl GameKind {
     fn as_str(self) -> &'static str {
         match self {
             Self::Atari => "atari",
@@ -72,8 +72,8 @@ impl Game {
 pub struct GymConfig {
     /// The environment id, as gymnasium registers it.
     pub id: String,
-    /// Which stack.
-    pub game: Game,
+    /// Which kind of game, and so which wrapper stack.
+    pub kind: GameKind,
     /// Which library runs the game.
     pub backend: Backend,
     /// Environments in a [`GymVecEnv`].
@@ -111,7 +111,7 @@ impl GymConfig {
     pub fn atari(id: impl Into<String>) -> Self {
         Self {
             id: id.into(),
-            game: Game::Atari,
+            kind: GameKind::Atari,
             backend: Backend::Gymnasium,
             num_envs: 8,
             workers: None,
@@ -135,7 +135,7 @@ impl GymConfig {
     pub fn car_racing() -> Self {
         Self {
             id: "CarRacing-v3".into(),
-            game: Game::CarRacing,
+            kind: GameKind::CarRacing,
             noop_max: 0,
             episodic_life: false,
             fire_reset: false,
@@ -293,7 +293,7 @@ impl GymConfig {
         }
         let mut config = serde_json::json!({
             "backend": self.backend,
-            "kind": self.game.as_str(),
+            "kind": self.kind.as_str(),
             "id": self.id,
             "noop_max": self.noop_max,
             "skip": self.frame_skip,
@@ -341,8 +341,8 @@ impl GymConfig {
     /// gbac's Rust wrappers over a game's Python part.
     fn stack(&self, game: RemoteEnv) -> Result<Box<dyn Env>, EnvError> {
         let mut env: Box<dyn Env> = Box::new(game);
-        match self.game {
-            Game::Atari => {
+        match self.kind {
+            GameKind::Atari => {
                 if self.episodic_life {
                     env = Box::new(EpisodicLife::new(env));
                 }
@@ -353,7 +353,7 @@ impl GymConfig {
                     env = Box::new(ClipReward::new(env));
                 }
             }
-            Game::CarRacing => env = Box::new(EpisodeStatistics::new(env)),
+            GameKind::CarRacing => env = Box::new(EpisodeStatistics::new(env)),
         }
         if let Some(size) = self.resize {
             env = Box::new(Resize::new(env, size)?);

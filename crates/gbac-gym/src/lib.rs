@@ -55,7 +55,7 @@ mod vec_env;
 mod worker;
 
 pub use backend::Backend;
-pub use config::{Game, GymConfig};
+pub use config::{GameKind, GymConfig};
 pub use provision::Provisioner;
 pub use python::{ENVPOOL, GYMNASIUM, PYTHON_VAR, Python, PythonSource, Requirements, cache_root};
 pub use remote::RemoteEnv;

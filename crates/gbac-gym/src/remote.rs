@@ -2,7 +2,7 @@
 
 use std::sync::{Arc, Mutex, MutexGuard};
 
-use gbac_envs::{Action, ActionSpace, Env, EnvError, Info, ObservationSpec, Reset, Step};
+use gbac_envs::{Action, ActionSpace, Env, EnvError, FrameShape, Info, Reset, Step};
 
 use crate::worker::{GameSpec, Worker};
 
@@ -19,7 +19,7 @@ use crate::worker::{GameSpec, Worker};
 pub struct RemoteEnv {
     worker: Arc<Mutex<Worker>>,
     slot: u32,
-    spec: ObservationSpec,
+    spec: FrameShape,
     space: ActionSpace,
     meanings: Vec<String>,
     frame: Vec<u8>,
@@ -92,12 +92,12 @@ impl RemoteEnv {
 pub(crate) fn check_action(space: &ActionSpace, action: Action<'_>) -> Result<(), EnvError> {
     match (space, action) {
         (ActionSpace::Box { low, .. }, Action::Continuous(a)) if a.len() == low.len() => Ok(()),
-        _ => space.check(action),
+        _ => Ok(space.check(action)?),
     }
 }
 
 impl Env for RemoteEnv {
-    fn observation_spec(&self) -> ObservationSpec {
+    fn observation_spec(&self) -> FrameShape {
         self.spec
     }
 

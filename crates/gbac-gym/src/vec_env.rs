@@ -3,8 +3,7 @@
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use gbac_envs::{
-    ActionSpace, Actions, Env, EnvError, ObservationSpec, Parallelism, ThreadedVecEnv, VecEnv,
-    VecStep,
+    ActionSpace, Actions, Env, EnvError, FrameShape, Parallelism, ThreadedVecEnv, VecEnv, VecStep,
 };
 
 use crate::remote::check_action;
@@ -137,7 +136,7 @@ impl VecEnv for GymVecEnv {
         self.inner.num_envs()
     }
 
-    fn observation_spec(&self) -> ObservationSpec {
+    fn observation_spec(&self) -> FrameShape {
         self.inner.observation_spec()
     }
 

@@ -11,7 +11,7 @@ use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use gbac_envs::{Action, ActionSpace, EnvError, EpisodeStats, ObservationSpec};
+use gbac_envs::{Action, ActionSpace, EnvError, EpisodeStats, FrameShape};
 use serde::Deserialize;
 
 use crate::python::{Python, last_lines};
@@ -69,7 +69,7 @@ pub(crate) enum ActionJson {
 
 impl GameSpec {
     /// The frame shape as gbac's `[C, H, W]`.
-    pub fn observation_spec(&self) -> Result<ObservationSpec, EnvError> {
+    pub fn observation_spec(&self) -> Result<FrameShape, EnvError> {
         let dims = match (self.layout, self.shape.as_slice()) {
             (Layout::Hwc, &[h, w, c]) => (c, h, w),
             (Layout::Hwc, &[h, w]) => (1, h, w),
@@ -81,14 +81,16 @@ impl GameSpec {
                 )));
             }
         };
-        Ok(ObservationSpec::new(dims.0, dims.1, dims.2))
+        Ok(FrameShape::new(dims.0, dims.1, dims.2))
     }
 
     /// The action space.
     pub fn action_space(&self) -> Result<ActionSpace, EnvError> {
         match &self.action {
             ActionJson::Discrete { discrete } => Ok(ActionSpace::Discrete(*discrete)),
-            ActionJson::Box { low, high } => ActionSpace::continuous(low.clone(), high.clone()),
+            ActionJson::Box { low, high } => {
+                Ok(ActionSpace::continuous(low.clone(), high.clone())?)
+            }
         }
     }
 }
@@ -140,7 +142,7 @@ pub(crate) struct Pending {
 /// What the reads of one reply need to know of each slot.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct SlotShape {
-    pub spec: ObservationSpec,
+    pub spec: FrameShape,
     pub layout: Layout,
 }
 

@@ -6,7 +6,7 @@ mod common;
 use std::process::Command;
 
 use gbac_envs::wrappers::GrayscaleMethod;
-use gbac_envs::{Action, ActionSpace, Actions, Env, ObservationSpec, VecEnv};
+use gbac_envs::{Action, ActionSpace, Actions, Env, FrameShape, VecEnv};
 use gbac_gym::{Backend, GymConfig, Python};
 
 fn pong(python: &Python) -> GymConfig {
@@ -19,16 +19,16 @@ fn pong_spaces_follow_the_stack() {
         return;
     };
     let env = pong(&py).build_env().unwrap();
-    assert_eq!(env.observation_spec(), ObservationSpec::new(1, 210, 160));
+    assert_eq!(env.observation_spec(), FrameShape::new(1, 210, 160));
     assert_eq!(env.action_space(), &ActionSpace::Discrete(6));
     assert_eq!(
         env.action_meanings()[..2],
         ["NOOP".to_owned(), "FIRE".to_owned()]
     );
     let small = pong(&py).with_resize([84, 84]).build_env().unwrap();
-    assert_eq!(small.observation_spec(), ObservationSpec::new(1, 84, 84));
+    assert_eq!(small.observation_spec(), FrameShape::new(1, 84, 84));
     let game = pong(&py).build_game().unwrap();
-    assert_eq!(game.observation_spec(), ObservationSpec::new(3, 210, 160));
+    assert_eq!(game.observation_spec(), FrameShape::new(3, 210, 160));
 }
 
 /// The Rust stack over the worker gives the frames, rewards and episode ends of the
@@ -212,7 +212,7 @@ fn rgb_frames_without_grayscale() {
     let mut config = pong(&py);
     config.grayscale = None;
     let mut env = config.build_env().unwrap();
-    assert_eq!(env.observation_spec(), ObservationSpec::new(3, 210, 160));
+    assert_eq!(env.observation_spec(), FrameShape::new(3, 210, 160));
     let frame = env.reset(Some(1)).unwrap().observation.to_vec();
     let mut gray = GymConfig {
         grayscale: Some(GrayscaleMethod::OpenCv),
@@ -242,7 +242,7 @@ fn car_racing_steps_to_its_time_limit() {
     };
     let config = GymConfig::car_racing().with_python(py.executable());
     let mut env = config.build_env().unwrap();
-    assert_eq!(env.observation_spec(), ObservationSpec::new(1, 96, 96));
+    assert_eq!(env.observation_spec(), FrameShape::new(1, 96, 96));
     assert_eq!(env.action_space().dim(), 3);
     env.reset(Some(2)).unwrap();
     let mut steps = 0;

@@ -2,7 +2,7 @@
 
 mod common;
 
-use gbac_envs::{Action, ActionSpace, Actions, Env, ObservationSpec, VecEnv};
+use gbac_envs::{Action, ActionSpace, Actions, Env, FrameShape, VecEnv};
 use gbac_gym::{Backend, GymConfig};
 
 #[test]
@@ -14,7 +14,7 @@ fn envpool_pong_has_the_same_spaces_and_plays_whole_games() {
         .with_backend(Backend::Envpool)
         .with_python(py.executable());
     let mut envs = config.clone().with_num_envs(2).build().unwrap();
-    assert_eq!(envs.observation_spec(), ObservationSpec::new(1, 210, 160));
+    assert_eq!(envs.observation_spec(), FrameShape::new(1, 210, 160));
     assert_eq!(envs.action_space(), &ActionSpace::Discrete(6));
     assert_eq!(envs.envs()[0].action_meanings()[1], "FIRE");
     let first = envs.reset(3).unwrap().to_vec();
@@ -47,7 +47,7 @@ fn envpool_car_racing_steps_to_its_time_limit() {
         .with_backend(Backend::Envpool)
         .with_python(py.executable());
     let mut env = config.build_env().unwrap();
-    assert_eq!(env.observation_spec(), ObservationSpec::new(1, 96, 96));
+    assert_eq!(env.observation_spec(), FrameShape::new(1, 96, 96));
     env.reset(Some(1)).unwrap();
     let mut steps = 0;
     let stats = loop {

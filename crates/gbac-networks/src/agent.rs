@@ -17,44 +17,15 @@ use burn::module::{Module, ModuleVisitor, Param, ParamId};
 use burn::tensor::{Device, Tensor, TensorData};
 
 pub use crate::frames::Frames;
-/// Actions for a batch of envs: the environments' own type, so they step without conversion.
-pub use gbac_envs::Actions;
 use gbac_glimpse::FrameShape;
+/// Actions for a batch of envs and the action space an actor covers: the vocabulary the
+/// environments speak too, so actions step without conversion.
+pub use gbac_spaces::{ActionSpec, Actions};
 use rand::Rng;
-use serde::{Deserialize, Serialize};
 
 use crate::NetworkError;
 use crate::lstm::LstmState;
 use crate::summary::ModelSummary;
-
-/// The action space a model's actor covers.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum ActionSpec {
-    /// `n` discrete actions (categorical actor).
-    Discrete(usize),
-    /// A `dims`-dimensional continuous action (Gaussian actor, state-independent log-std).
-    Continuous(usize),
-}
-
-impl ActionSpec {
-    /// Outputs of the actor's linear head: `n` logits or `dims` means.
-    pub fn head_outputs(self) -> usize {
-        match self {
-            Self::Discrete(n) | Self::Continuous(n) => n,
-        }
-    }
-
-    /// An empty batch of this space's actions, to append a rollout's steps to.
-    pub fn no_actions(self) -> Actions {
-        match self {
-            Self::Discrete(_) => Actions::Discrete(Vec::new()),
-            Self::Continuous(dim) => Actions::Continuous {
-                dim,
-                values: Vec::new(),
-            },
-        }
-    }
-}
 
 /// Borrowed stored actions, `[T * B]` indices or `[T * B, dims]` values, time-major.
 #[derive(Debug, Clone, Copy)]

@@ -14,8 +14,8 @@ use crate::agent::{
     Act, ActMode, ActionSpec, Agent, Evaluation, Frames, RecurrentState, SequenceBatch, check_len,
     device_of,
 };
-use crate::cnn::{Cnn, CnnConfig, ConvLayer, frame_conv_layout, glimpse_conv_layout};
-use crate::gbac::glimpse_features;
+use crate::cnn::{Cnn, CnnConfig, ConvLayer, small_frame_conv_layout};
+use crate::gbac::{GbacConfig, glimpse_features};
 use crate::heads::ActorCritic;
 use crate::lstm::{FusedLstm, LstmConfig, LstmState};
 use crate::summary::ModelSummary;
@@ -122,35 +122,8 @@ impl RecurrentCore {
 
     fn summarise(&self, s: &mut ModelSummary) {
         s.push("lstm", vec![self.lstm.d_hidden()], &self.lstm);
-        summarise_heads(&self.heads, s);
+        s.push_heads("", &self.heads);
     }
-}
-
-fn summarise_heads(heads: &ActorCritic, s: &mut ModelSummary) {
-    let a = heads.spec().head_outputs();
-    s.push("actor", vec![a], &heads.actor);
-    if let Some(log_std) = &heads.log_std {
-        s.push("log_std", vec![a], log_std);
-    }
-    s.push("critic", vec![1], &heads.critic);
-}
-
-fn summarise_cnn(prefix: &str, cnn: &Cnn, config: &CnnConfig, s: &mut ModelSummary) {
-    let shapes = config.layer_shapes();
-    for (i, conv) in cnn.convs.iter().enumerate() {
-        s.push(format!("{prefix}.conv{}", i + 1), shapes[i].clone(), conv);
-    }
-    s.push(
-        format!("{prefix}.fc"),
-        shapes[shapes.len() - 1].clone(),
-        &cnn.fc,
-    );
-}
-
-/// A baseline's frame CNN: the given layers, or [`frame_conv_layout`]'s for the frame size.
-fn frame_cnn([c, h, w]: [usize; 3], layers: Option<&[ConvLayer]>, hidden: usize) -> CnnConfig {
-    let layers = layers.map_or_else(|| frame_conv_layout(h, w), <[ConvLayer]>::to_vec);
-    CnnConfig::new(c, h, w, layers, hidden)
 }
 
 /// A frame CNN's features `[N, d]` of `n` frames of `frame`.
@@ -174,35 +147,42 @@ fn frame_features(
 /// ```
 /// use gbac_networks::{ActionSpec, Agent, PpoConfig};
 ///
-/// let model = PpoConfig::new(4, 84, 84, ActionSpec::Discrete(6)).init(&burn::tensor::Device::flex()).unwrap();
+/// let model = PpoConfig::atari(6).init(&burn::tensor::Device::flex()).unwrap();
 /// assert_eq!(model.frame_shape().channels, 4);
 /// ```
 #[derive(Config, Debug)]
 pub struct PpoConfig {
-    /// Stacked frames (channels), 4 in the paper.
-    pub frame_channels: usize,
-    /// Frame height.
-    pub frame_height: usize,
-    /// Frame width.
-    pub frame_width: usize,
+    /// The stacked frames: channels are the stack (4 in the paper).
+    pub frame: FrameShape,
     /// The actor's action space.
     pub actions: ActionSpec,
     /// Features out of the CNN's FC.
     #[config(default = 512)]
     pub hidden: usize,
-    /// Conv layers instead of [`frame_conv_layout`]'s choice (small native tasks).
+    /// Conv layers instead of [`frame_conv_layout`](crate::cnn::frame_conv_layout)'s choice (small native tasks).
     #[config(default = "None")]
     pub layers: Option<Vec<ConvLayer>>,
 }
 
 impl PpoConfig {
-    /// The CNN's configuration ([`frame_conv_layout`] for the frame size).
-    pub fn cnn(&self) -> CnnConfig {
-        frame_cnn(
-            [self.frame_channels, self.frame_height, self.frame_width],
-            self.layers.as_deref(),
-            self.hidden,
+    /// CleanRL's `ppo_atari`: 4 stacked gray 84x84 frames, Nature-DQN's CNN, FC 512.
+    pub fn atari(num_actions: usize) -> Self {
+        Self::new(
+            FrameShape::new(4, 84, 84),
+            ActionSpec::Discrete(num_actions),
         )
+    }
+
+    /// The native tasks' PPO: [`small_frame_conv_layout`], FC 64.
+    pub fn small(frame: FrameShape, actions: ActionSpec) -> Self {
+        Self::new(frame, actions)
+            .with_layers(Some(small_frame_conv_layout()))
+            .with_hidden(64)
+    }
+
+    /// The CNN's configuration ([`frame_conv_layout`](crate::cnn::frame_conv_layout) for the frame size).
+    pub fn cnn(&self) -> CnnConfig {
+        CnnConfig::frame(self.frame, self.layers.as_deref(), self.hidden)
     }
 
     /// Build from a fixed seed.
@@ -222,7 +202,7 @@ impl PpoConfig {
         Ok(Ppo {
             cnn,
             heads,
-            frame: FrameShape::new(self.frame_channels, self.frame_height, self.frame_width),
+            frame: self.frame,
             cnn_config,
         })
     }
@@ -312,15 +292,12 @@ impl Agent for Ppo {
     fn summary(&self) -> ModelSummary {
         let f = self.frame;
         let mut s = ModelSummary::new(format!(
-            "PPO on {}x{}x{}, FC {}, actions {:?}",
-            f.channels,
-            f.height,
-            f.width,
+            "PPO on {f}, FC {}, actions {:?}",
             self.cnn_config.d_output,
             self.heads.spec()
         ));
-        summarise_cnn("cnn", &self.cnn, &self.cnn_config, &mut s);
-        summarise_heads(&self.heads, &mut s);
+        s.push_cnn("cnn", &self.cnn, &self.cnn_config);
+        s.push_heads("", &self.heads);
         s
     }
 }
@@ -336,12 +313,8 @@ impl Agent for Ppo {
 /// ```
 #[derive(Config, Debug)]
 pub struct PpoLstmConfig {
-    /// Frame channels (1: one gray frame).
-    pub frame_channels: usize,
-    /// Frame height.
-    pub frame_height: usize,
-    /// Frame width.
-    pub frame_width: usize,
+    /// The frame (one gray frame: 1 channel).
+    pub frame: FrameShape,
     /// The actor's action space.
     pub actions: ActionSpec,
     /// Features out of the CNN's FC.
@@ -350,7 +323,7 @@ pub struct PpoLstmConfig {
     /// LSTM hidden size.
     #[config(default = 128)]
     pub lstm_hidden: usize,
-    /// Conv layers instead of [`frame_conv_layout`]'s choice (small native tasks).
+    /// Conv layers instead of [`frame_conv_layout`](crate::cnn::frame_conv_layout)'s choice (small native tasks).
     #[config(default = "None")]
     pub layers: Option<Vec<ConvLayer>>,
 }
@@ -358,16 +331,23 @@ pub struct PpoLstmConfig {
 impl PpoLstmConfig {
     /// PPO+LSTM on the full gray 210x160 Atari frame.
     pub fn atari(num_actions: usize) -> Self {
-        Self::new(1, 210, 160, ActionSpec::Discrete(num_actions))
+        Self::new(
+            FrameShape::new(1, 210, 160),
+            ActionSpec::Discrete(num_actions),
+        )
+    }
+
+    /// The native tasks' PPO+LSTM: [`small_frame_conv_layout`], FC 64, LSTM 32.
+    pub fn small(frame: FrameShape, actions: ActionSpec) -> Self {
+        Self::new(frame, actions)
+            .with_layers(Some(small_frame_conv_layout()))
+            .with_hidden(64)
+            .with_lstm_hidden(32)
     }
 
     /// The CNN's configuration.
     pub fn cnn(&self) -> CnnConfig {
-        frame_cnn(
-            [self.frame_channels, self.frame_height, self.frame_width],
-            self.layers.as_deref(),
-            self.hidden,
-        )
+        CnnConfig::frame(self.frame, self.layers.as_deref(), self.hidden)
     }
 
     /// Build from a fixed seed.
@@ -387,7 +367,7 @@ impl PpoLstmConfig {
         Ok(PpoLstm {
             cnn,
             core,
-            frame: FrameShape::new(self.frame_channels, self.frame_height, self.frame_width),
+            frame: self.frame,
             cnn_config,
         })
     }
@@ -461,15 +441,12 @@ impl Agent for PpoLstm {
     fn summary(&self) -> ModelSummary {
         let f = self.frame;
         let mut s = ModelSummary::new(format!(
-            "PPO+LSTM on {}x{}x{}, FC {}, LSTM {}, actions {:?}",
-            f.channels,
-            f.height,
-            f.width,
+            "PPO+LSTM on {f}, FC {}, LSTM {}, actions {:?}",
             self.cnn_config.d_output,
             self.core.lstm.d_hidden(),
             self.core.heads.spec()
         ));
-        summarise_cnn("cnn", &self.cnn, &self.cnn_config, &mut s);
+        s.push_cnn("cnn", &self.cnn, &self.cnn_config);
         self.core.summarise(&mut s);
         s
     }
@@ -486,21 +463,12 @@ impl Agent for PpoLstm {
 /// ```
 #[derive(Config, Debug)]
 pub struct PpoRandomConfig {
-    /// Frame channels.
-    pub frame_channels: usize,
-    /// Frame height.
-    pub frame_height: usize,
-    /// Frame width.
-    pub frame_width: usize,
-    /// Glimpse size `g`.
-    pub glimpse_size: usize,
-    /// Patches per glimpse.
-    pub num_patches: usize,
+    /// The frames the retina reads.
+    pub frame: FrameShape,
+    /// The retina: glimpse size `g`, patches `P`, scale between patches.
+    pub retina: RetinaConfig,
     /// The actor's action space.
     pub actions: ActionSpec,
-    /// Patch scale factor.
-    #[config(default = 2)]
-    pub scale: usize,
     /// Glimpse features `h_g`.
     #[config(default = 384)]
     pub h_g: usize,
@@ -517,19 +485,28 @@ pub struct PpoRandomConfig {
 impl PpoRandomConfig {
     /// 3 patches of 40 on the gray 210x160 Atari frame (the paper's comparison).
     pub fn atari(num_actions: usize) -> Self {
-        Self::new(1, 210, 160, 40, 3, ActionSpec::Discrete(num_actions))
+        Self::matching(&GbacConfig::atari(num_actions))
+    }
+
+    /// The comparison for `gbac`: its frame, retina, action space, glimpse features and
+    /// LSTM size, with random glimpses in place of the location policy. Every GBAC preset
+    /// has its PPO Random this way.
+    ///
+    /// ```
+    /// use gbac_networks::{GbacConfig, PpoRandomConfig};
+    ///
+    /// let random = PpoRandomConfig::matching(&GbacConfig::car_racing());
+    /// assert_eq!((random.h_g, random.retina.num_patches), (512, 2));
+    /// ```
+    pub fn matching(gbac: &GbacConfig) -> Self {
+        Self::new(gbac.frame, gbac.retina, gbac.actions)
+            .with_h_g(gbac.h_g)
+            .with_lstm_hidden(gbac.lstm_hidden)
     }
 
     /// The glimpse CNN's configuration.
     pub fn glimpse_cnn(&self) -> CnnConfig {
-        let g = self.glimpse_size;
-        CnnConfig::new(
-            self.num_patches * self.frame_channels,
-            g,
-            g,
-            glimpse_conv_layout(g),
-            self.h_g,
-        )
+        CnnConfig::glimpse(&self.retina, self.frame.channels, self.h_g)
     }
 
     /// Build from a fixed seed.
@@ -543,11 +520,7 @@ impl PpoRandomConfig {
         rng: &mut R,
         device: &Device,
     ) -> Result<PpoRandom, NetworkError> {
-        let frame = FrameShape::new(self.frame_channels, self.frame_height, self.frame_width);
-        let retina = Retina::new(
-            &RetinaConfig::new(self.glimpse_size, self.num_patches).with_scale(self.scale),
-            frame,
-        )?;
+        let retina = Retina::new(&self.retina, self.frame)?;
         let cnn_config = self.glimpse_cnn();
         let glimpse = cnn_config.init_with_rng(rng, device)?;
         if let Some(l) = self.fixed_location
@@ -661,19 +634,15 @@ impl Agent for PpoRandom {
         let f = self.retina.frame_shape();
         let r = self.retina.config();
         let mut s = ModelSummary::new(format!(
-            "PPO Random {}p x {} on {}x{}x{}, h_g {}, LSTM {}, actions {:?}",
+            "PPO Random {}p x {} on {f}, h_g {}, LSTM {}, actions {:?}",
             r.num_patches,
             r.glimpse_size,
-            f.channels,
-            f.height,
-            f.width,
             self.cnn_config.d_output,
             self.core.lstm.d_hidden(),
             self.core.heads.spec()
         ));
-        let [c, g, _] = self.retina.glimpse_shape();
-        s.push_params("retina", vec![c, g, g], 0);
-        summarise_cnn("glimpse", &self.glimpse, &self.cnn_config, &mut s);
+        s.push_retina(&self.retina);
+        s.push_cnn("glimpse", &self.glimpse, &self.cnn_config);
         self.core.summarise(&mut s);
         s
     }

@@ -10,6 +10,7 @@ use burn::nn::Linear;
 use burn::nn::conv::Conv2d;
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
+use gbac_glimpse::{FrameShape, RetinaConfig};
 use rand::Rng;
 
 use crate::NetworkError;
@@ -107,6 +108,12 @@ pub fn frame_conv_layout(height: usize, width: usize) -> Vec<ConvLayer> {
     }
 }
 
+/// The small frame layers the native tasks' baselines use (48x32 Catch and the like):
+/// (16, 4, 2), (32, 3, 2).
+pub fn small_frame_conv_layout() -> Vec<ConvLayer> {
+    vec![ConvLayer::square(16, 4, 2), ConvLayer::square(32, 3, 2)]
+}
+
 /// Spatial output `[h, w]` of valid-padded `layers` on an `height x width` input, or `None`
 /// when some layer's kernel does not fit its input.
 pub fn conv_output_hw(layers: &[ConvLayer], height: usize, width: usize) -> Option<[usize; 2]> {
@@ -145,6 +152,44 @@ pub struct CnnConfig {
 }
 
 impl CnnConfig {
+    /// The glimpse CNN GBAC and PPO Random share: the `P * C` stacked patches of a glimpse,
+    /// `g x g`, through [`glimpse_conv_layout`]`(g)` to `h_g` features.
+    ///
+    /// ```
+    /// use gbac_glimpse::RetinaConfig;
+    /// use gbac_networks::cnn::CnnConfig;
+    ///
+    /// let config = CnnConfig::glimpse(&RetinaConfig::new(40, 3), 1, 384);
+    /// assert_eq!((config.in_channels, config.height, config.d_output), (3, 40, 384));
+    /// ```
+    pub fn glimpse(retina: &RetinaConfig, frame_channels: usize, h_g: usize) -> Self {
+        let g = retina.glimpse_size;
+        Self::new(
+            retina.num_patches * frame_channels,
+            g,
+            g,
+            glimpse_conv_layout(g),
+            h_g,
+        )
+    }
+
+    /// A baseline's frame CNN: `layers`, or [`frame_conv_layout`]'s for the frame's size.
+    ///
+    /// ```
+    /// use gbac_networks::cnn::{CnnConfig, nature_conv_layout};
+    /// use gbac_spaces::FrameShape;
+    ///
+    /// let config = CnnConfig::frame(FrameShape::new(4, 84, 84), None, 512);
+    /// assert_eq!(config.layers, nature_conv_layout());
+    /// ```
+    pub fn frame(frame: FrameShape, layers: Option<&[ConvLayer]>, hidden: usize) -> Self {
+        let layers = layers.map_or_else(
+            || frame_conv_layout(frame.height, frame.width),
+            <[ConvLayer]>::to_vec,
+        );
+        Self::new(frame.channels, frame.height, frame.width, layers, hidden)
+    }
+
     /// Features entering the linear layer (`channels * h * w` of the last conv).
     pub fn flat_features(&self) -> Result<usize, NetworkError> {
         let [h, w] = conv_output_hw(&self.layers, self.height, self.width).ok_or_else(|| {

@@ -24,38 +24,36 @@ use crate::agent::{
     Act, ActMode, ActionSpec, Agent, Evaluation, Frames, RecurrentState, SequenceBatch, check_len,
     device_of, param_ids,
 };
-use crate::cnn::{Cnn, CnnConfig, glimpse_conv_layout};
+use crate::cnn::{Cnn, CnnConfig};
 use crate::distributions::{TruncatedNormal, TruncatedNormalTensor};
 use crate::heads::{ActorCritic, read_rows};
 use crate::init::{RELU_GAIN, linear};
 use crate::lstm::{FusedLstm, LstmConfig, LstmState};
 use crate::summary::ModelSummary;
 
-/// Configuration of [`Gbac`]: frame, retina, sizes and the location policy's sigma.
+/// Configuration of [`Gbac`]: the frame, the retina, sizes and the location policy's sigma.
+///
+/// The presets: [`atari`](Self::atari) and [`car_racing`](Self::car_racing) (the paper's),
+/// [`small`](Self::small) (the native tasks').
 ///
 /// ```
+/// use gbac_glimpse::RetinaConfig;
 /// use gbac_networks::{Agent, GbacConfig};
 ///
 /// let model = GbacConfig::atari(6).init(&burn::tensor::Device::flex()).unwrap();
 /// assert_eq!(model.summary().total(), 1_729_449);
+///
+/// let two_of_20 = GbacConfig { retina: RetinaConfig::new(20, 2), ..GbacConfig::atari(6) };
+/// assert!(two_of_20.init(&burn::tensor::Device::flex()).is_ok());
 /// ```
 #[derive(Config, Debug)]
 pub struct GbacConfig {
-    /// Frame channels (1 for grayscale).
-    pub frame_channels: usize,
-    /// Frame height.
-    pub frame_height: usize,
-    /// Frame width.
-    pub frame_width: usize,
-    /// Glimpse size `g`.
-    pub glimpse_size: usize,
-    /// Patches per glimpse `P`.
-    pub num_patches: usize,
+    /// The frames the retina reads.
+    pub frame: FrameShape,
+    /// The retina: glimpse size `g`, patches `P`, scale between patches.
+    pub retina: RetinaConfig,
     /// The actor's action space.
     pub actions: ActionSpec,
-    /// Patch scale factor.
-    #[config(default = 2)]
-    pub scale: usize,
     /// Glimpse features `h_g` (Atari 384, CarRacing 512).
     #[config(default = 384)]
     pub h_g: usize,
@@ -91,35 +89,45 @@ pub struct GbacConfig {
 impl GbacConfig {
     /// The paper's Atari GBAC: 3 patches of 40 on a gray 210x160 frame, `h_g` 384.
     pub fn atari(num_actions: usize) -> Self {
-        Self::new(1, 210, 160, 40, 3, ActionSpec::Discrete(num_actions))
+        Self::new(
+            FrameShape::new(1, 210, 160),
+            RetinaConfig::new(40, 3),
+            ActionSpec::Discrete(num_actions),
+        )
     }
 
     /// The paper's CarRacing GBAC: 2 patches of 40 on a gray 96x96 frame, `h_g` 512,
     /// 3-dimensional Gaussian actions.
     pub fn car_racing() -> Self {
-        Self::new(1, 96, 96, 40, 2, ActionSpec::Continuous(3)).with_h_g(512)
+        Self::new(
+            FrameShape::new(1, 96, 96),
+            RetinaConfig::new(40, 2),
+            ActionSpec::Continuous(3),
+        )
+        .with_h_g(512)
     }
 
-    /// The frame shape.
-    pub fn frame_shape(&self) -> FrameShape {
-        FrameShape::new(self.frame_channels, self.frame_height, self.frame_width)
-    }
-
-    /// The retina's configuration.
-    pub fn retina(&self) -> RetinaConfig {
-        RetinaConfig::new(self.glimpse_size, self.num_patches).with_scale(self.scale)
+    /// The native tasks' GBAC (Catch, Cue, Pursuit): `h_g` 64, `h_l` 32, LSTMs of 32, a
+    /// locator of 16; it trains in minutes on a CPU.
+    ///
+    /// ```
+    /// use gbac_glimpse::{FrameShape, RetinaConfig};
+    /// use gbac_networks::{ActionSpec, GbacConfig};
+    ///
+    /// let catch = GbacConfig::small(FrameShape::new(1, 48, 32), RetinaConfig::new(12, 2), ActionSpec::Discrete(3));
+    /// assert_eq!((catch.h_g, catch.lstm_hidden), (64, 32));
+    /// ```
+    pub fn small(frame: FrameShape, retina: RetinaConfig, actions: ActionSpec) -> Self {
+        Self::new(frame, retina, actions)
+            .with_h_g(64)
+            .with_h_l(32)
+            .with_lstm_hidden(32)
+            .with_locator_hidden(16)
     }
 
     /// The glimpse CNN's configuration.
     pub fn glimpse_cnn(&self) -> CnnConfig {
-        let g = self.glimpse_size;
-        CnnConfig::new(
-            self.num_patches * self.frame_channels,
-            g,
-            g,
-            glimpse_conv_layout(g),
-            self.h_g,
-        )
+        CnnConfig::glimpse(&self.retina, self.frame.channels, self.h_g)
     }
 
     fn validate(&self) -> Result<(), NetworkError> {
@@ -155,7 +163,7 @@ impl GbacConfig {
         device: &Device,
     ) -> Result<Gbac, NetworkError> {
         self.validate()?;
-        let retina = Retina::new(&self.retina(), self.frame_shape())?;
+        let retina = Retina::new(&self.retina, self.frame)?;
         let glimpse = self.glimpse_cnn().init_with_rng(rng, device)?;
         let action_lstm = LstmConfig::new(self.h_g, self.lstm_hidden).init_with_rng(rng, device);
         let heads = ActorCritic::new(self.lstm_hidden, self.actions, rng, device);
@@ -188,12 +196,10 @@ impl GbacConfig {
                 sigma: self.location_sigma,
                 detach_locator_input: self.detach_locator_input,
                 description: format!(
-                    "GBAC {}p x {} on {}x{}x{}, h_g {}, h_l {}, LSTM {}, actions {:?}",
-                    self.num_patches,
-                    self.glimpse_size,
-                    self.frame_channels,
-                    self.frame_height,
-                    self.frame_width,
+                    "GBAC {}p x {} on {}, h_g {}, h_l {}, LSTM {}, actions {:?}",
+                    self.retina.num_patches,
+                    self.retina.glimpse_size,
+                    self.frame,
                     self.h_g,
                     self.h_l,
                     self.lstm_hidden,
@@ -534,32 +540,11 @@ impl Agent for Gbac {
 
     fn summary(&self) -> ModelSummary {
         let mut s = ModelSummary::new(self.config.description.clone());
-        let [c, g, _] = self.retina.glimpse_shape();
-        s.push_params("retina", vec![c, g, g], 0);
-        let shapes = self.config.cnn.layer_shapes();
-        for (i, conv) in self.glimpse.convs.iter().enumerate() {
-            s.push(format!("glimpse.conv{}", i + 1), shapes[i].clone(), conv);
-        }
-        s.push(
-            "glimpse.fc",
-            shapes[shapes.len() - 1].clone(),
-            &self.glimpse.fc,
-        );
+        s.push_retina(&self.retina);
+        s.push_cnn("glimpse", &self.glimpse, &self.config.cnn);
         let h = self.action_lstm.d_hidden();
         s.push("action.lstm", vec![h], &self.action_lstm);
-        s.push(
-            "action.actor",
-            vec![self.heads.spec().head_outputs()],
-            &self.heads.actor,
-        );
-        if let Some(log_std) = &self.heads.log_std {
-            s.push(
-                "action.log_std",
-                vec![self.heads.spec().head_outputs()],
-                log_std,
-            );
-        }
-        s.push("action.critic", vec![1], &self.heads.critic);
+        s.push_heads("action", &self.heads);
         let loc = &self.location;
         s.push(
             "location.fc",

@@ -50,6 +50,8 @@ pub use baselines::{
 };
 pub use error::NetworkError;
 pub use gbac::{Gbac, GbacConfig, LocationNetwork};
+/// The frame and retina types the model configurations nest.
+pub use gbac_glimpse::{FrameShape, RetinaConfig};
 pub use heads::ActorCritic;
 pub use summary::ModelSummary;
 

@@ -4,6 +4,11 @@ use std::fmt;
 
 use burn::module::Module;
 
+use gbac_glimpse::Retina;
+
+use crate::cnn::{Cnn, CnnConfig};
+use crate::heads::ActorCritic;
+
 /// One row of a [`ModelSummary`].
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SummaryRow {
@@ -54,6 +59,43 @@ impl ModelSummary {
     /// Add a row for `module`, counting its parameters.
     pub fn push<M: Module>(&mut self, layer: impl Into<String>, output: Vec<usize>, module: &M) {
         self.push_params(layer, output, module.num_params());
+    }
+
+    /// The retina's row: its glimpse shape `[P * C, g, g]`, no parameters.
+    pub fn push_retina(&mut self, retina: &Retina) {
+        let [c, g, _] = retina.glimpse_shape();
+        self.push_params("retina", vec![c, g, g], 0);
+    }
+
+    /// Rows for a CNN: `<prefix>.conv1`, ... with their output shapes, then `<prefix>.fc`.
+    pub fn push_cnn(&mut self, prefix: &str, cnn: &Cnn, config: &CnnConfig) {
+        let shapes = config.layer_shapes();
+        for (i, conv) in cnn.convs.iter().enumerate() {
+            self.push(format!("{prefix}.conv{}", i + 1), shapes[i].clone(), conv);
+        }
+        self.push(
+            format!("{prefix}.fc"),
+            shapes[shapes.len() - 1].clone(),
+            &cnn.fc,
+        );
+    }
+
+    /// Rows for an actor-critic: `actor`, `log_std` (Gaussian actors), `critic`, each
+    /// under `prefix.` when `prefix` is not empty.
+    pub fn push_heads(&mut self, prefix: &str, heads: &ActorCritic) {
+        let name = |leaf: &str| {
+            if prefix.is_empty() {
+                leaf.to_string()
+            } else {
+                format!("{prefix}.{leaf}")
+            }
+        };
+        let a = heads.spec().head_outputs();
+        self.push(name("actor"), vec![a], &heads.actor);
+        if let Some(log_std) = &heads.log_std {
+            self.push(name("log_std"), vec![a], log_std);
+        }
+        self.push(name("critic"), vec![1], &heads.critic);
     }
 
     /// Sum of the rows' parameters.

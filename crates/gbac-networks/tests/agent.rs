@@ -14,11 +14,15 @@ use rand::{RngExt, SeedableRng};
 
 /// Small models, same code paths as the paper's sizes.
 fn small_gbac(actions: ActionSpec) -> GbacConfig {
-    GbacConfig::new(1, 48, 40, 12, 2, actions)
-        .with_h_g(32)
-        .with_h_l(16)
-        .with_lstm_hidden(16)
-        .with_locator_hidden(8)
+    GbacConfig::new(
+        gbac_networks::FrameShape::new(1, 48, 40),
+        gbac_networks::RetinaConfig::new(12, 2),
+        actions,
+    )
+    .with_h_g(32)
+    .with_h_l(16)
+    .with_lstm_hidden(16)
+    .with_locator_hidden(8)
 }
 
 struct Rollout {
@@ -164,24 +168,34 @@ fn rollout_and_replay_agree_for_every_model() {
     );
     replay_matches(&GbacConfig::atari(6).init(&device).unwrap(), 2, 4);
     replay_matches(
-        &PpoConfig::new(4, 84, 84, ActionSpec::Discrete(6))
-            .init(&device)
-            .unwrap(),
+        &PpoConfig::new(
+            gbac_networks::FrameShape::new(4, 84, 84),
+            ActionSpec::Discrete(6),
+        )
+        .init(&device)
+        .unwrap(),
         2,
         3,
     );
     replay_matches(
-        &PpoLstmConfig::new(1, 84, 84, ActionSpec::Discrete(6))
-            .init(&device)
-            .unwrap(),
+        &PpoLstmConfig::new(
+            gbac_networks::FrameShape::new(1, 84, 84),
+            ActionSpec::Discrete(6),
+        )
+        .init(&device)
+        .unwrap(),
         2,
         4,
     );
     replay_matches(
-        &PpoRandomConfig::new(1, 48, 40, 12, 2, ActionSpec::Discrete(3))
-            .with_h_g(32)
-            .init(&device)
-            .unwrap(),
+        &PpoRandomConfig::new(
+            gbac_networks::FrameShape::new(1, 48, 40),
+            gbac_networks::RetinaConfig::new(12, 2),
+            ActionSpec::Discrete(3),
+        )
+        .with_h_g(32)
+        .init(&device)
+        .unwrap(),
         3,
         5,
     );
@@ -346,9 +360,13 @@ fn bad_input_is_a_clear_error() {
     );
     assert!(err.to_string().contains("1x48x40"), "{err}");
 
-    let err = GbacConfig::new(1, 210, 160, 80, 3, ActionSpec::Discrete(6))
-        .init(&device)
-        .unwrap_err();
+    let err = GbacConfig::new(
+        gbac_networks::FrameShape::new(1, 210, 160),
+        gbac_networks::RetinaConfig::new(80, 3),
+        ActionSpec::Discrete(6),
+    )
+    .init(&device)
+    .unwrap_err();
     assert!(err.to_string().contains("at most 40"), "{err}");
 
     let err = GbacConfig::atari(6)

@@ -91,22 +91,32 @@ fn assert_close(model: &str, fused: &[(String, Vec<f32>)], plain: &[(String, Vec
 fn fused_and_plain_models_give_the_same_rollouts_and_evaluations() {
     // On autodiff (the training path, tracked) and on plain burn-flex (the rollout path).
     let device = Device::flex().autodiff();
-    let gbac = GbacConfig::new(1, 48, 40, 12, 2, ActionSpec::Discrete(3))
-        .with_h_g(32)
-        .with_h_l(16)
-        .with_lstm_hidden(16)
-        .with_locator_hidden(8)
-        .init(&device)
-        .unwrap();
-    let lstm = PpoLstmConfig::new(1, 84, 84, ActionSpec::Discrete(4))
-        .with_hidden(32)
-        .with_lstm_hidden(16)
-        .init(&device)
-        .unwrap();
-    let ppo = PpoConfig::new(4, 84, 84, ActionSpec::Discrete(4))
-        .with_hidden(32)
-        .init(&device)
-        .unwrap();
+    let gbac = GbacConfig::new(
+        gbac_networks::FrameShape::new(1, 48, 40),
+        gbac_networks::RetinaConfig::new(12, 2),
+        ActionSpec::Discrete(3),
+    )
+    .with_h_g(32)
+    .with_h_l(16)
+    .with_lstm_hidden(16)
+    .with_locator_hidden(8)
+    .init(&device)
+    .unwrap();
+    let lstm = PpoLstmConfig::new(
+        gbac_networks::FrameShape::new(1, 84, 84),
+        ActionSpec::Discrete(4),
+    )
+    .with_hidden(32)
+    .with_lstm_hidden(16)
+    .init(&device)
+    .unwrap();
+    let ppo = PpoConfig::new(
+        gbac_networks::FrameShape::new(4, 84, 84),
+        ActionSpec::Discrete(4),
+    )
+    .with_hidden(32)
+    .init(&device)
+    .unwrap();
     let all = || {
         [
             outputs(&gbac),

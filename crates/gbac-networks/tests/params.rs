@@ -31,9 +31,12 @@ fn ppo_lstm_full_frame_and_84() {
     let device = Device::flex();
     check(&PpoLstmConfig::atari(6).init(&device).unwrap(), 2_031_175);
     check(
-        &PpoLstmConfig::new(1, 84, 84, ActionSpec::Discrete(6))
-            .init(&device)
-            .unwrap(),
+        &PpoLstmConfig::new(
+            gbac_networks::FrameShape::new(1, 84, 84),
+            ActionSpec::Discrete(6),
+        )
+        .init(&device)
+        .unwrap(),
         2_007_591,
     );
 }
@@ -42,9 +45,12 @@ fn ppo_lstm_full_frame_and_84() {
 fn ppo_and_ppo_random_by_hand() {
     let device = Device::flex();
     // PPO at 84x84 on 4 frames: Nature CNN (8,192+32, 32,768+64, 36,864+64), FC 3136->512, heads.
-    let ppo = PpoConfig::new(4, 84, 84, ActionSpec::Discrete(6))
-        .init(&device)
-        .unwrap();
+    let ppo = PpoConfig::new(
+        gbac_networks::FrameShape::new(4, 84, 84),
+        ActionSpec::Discrete(6),
+    )
+    .init(&device)
+    .unwrap();
     let cnn = (32 * 4 * 64 + 32) + (64 * 32 * 16 + 64) + (64 * 64 * 9 + 64) + (3136 * 512 + 512);
     check(&ppo, cnn + 512 * 6 + 6 + 512 + 1);
     // PPO Random 3p x 40: GBAC's glimpse network and action network, no location network.

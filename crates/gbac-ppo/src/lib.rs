@@ -17,7 +17,7 @@
 //! let envs: Vec<_> = (0..8).map(|_| EpisodeStatistics::new(Catch::new(CatchConfig::default()).unwrap())).collect();
 //! let envs = ThreadedVecEnv::new(envs).unwrap();
 //! let device = burn::tensor::Device::flex().autodiff();
-//! let model = PpoLstmConfig::new(1, 210, 160, ActionSpec::Discrete(3)).init(&device).unwrap();
+//! let model = PpoLstmConfig::new(gbac_networks::FrameShape::new(1, 210, 160), ActionSpec::Discrete(3)).init(&device).unwrap();
 //! let mut trainer = Trainer::new(model, envs, TrainConfig::atari()).unwrap().with_run_dir("runs/catch").unwrap();
 //! let summary = trainer.train().unwrap();
 //! println!("{summary:?}");

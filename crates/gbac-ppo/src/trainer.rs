@@ -267,13 +267,13 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         }
         let spec = envs.observation_spec();
         let frame = model.frame_shape();
-        let frame_len = frame.channels * frame.height * frame.width;
-        if spec.len() != frame_len {
+        if spec != frame {
             return Err(PpoError::Config(format!(
-                "the envs' frames are {spec:?}, the model reads {}x{}x{}",
-                frame.channels, frame.height, frame.width
+                "the envs' frames are {spec}, the model reads {frame}: build the model for \
+                 the envs' frames (or wrap the envs to match it)"
             )));
         }
+        let frame_len = frame.len();
         envs.reset(config.seed)?;
         let n = config.num_envs;
         let mut obs_buf = Vec::new();

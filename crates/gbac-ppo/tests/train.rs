@@ -33,15 +33,18 @@ fn envs(n: usize) -> ThreadedVecEnv<EpisodeStatistics<Catch>> {
 }
 
 fn small_ppo_lstm(device: &Device) -> PpoLstm {
-    PpoLstmConfig::new(1, 40, 32, ActionSpec::Discrete(3))
-        .with_layers(Some(vec![
-            ConvLayer::square(16, 4, 2),
-            ConvLayer::square(32, 3, 2),
-        ]))
-        .with_hidden(64)
-        .with_lstm_hidden(32)
-        .init(device)
-        .unwrap()
+    PpoLstmConfig::new(
+        gbac_networks::FrameShape::new(1, 40, 32),
+        ActionSpec::Discrete(3),
+    )
+    .with_layers(Some(vec![
+        ConvLayer::square(16, 4, 2),
+        ConvLayer::square(32, 3, 2),
+    ]))
+    .with_hidden(64)
+    .with_lstm_hidden(32)
+    .init(device)
+    .unwrap()
 }
 
 fn config(total: u64) -> TrainConfig {
@@ -252,13 +255,13 @@ fn checkpoints_follow_their_interval() {
 /// them and says so (`resumed_exactly`); envs that can are restored.
 #[test]
 fn a_resume_says_whether_the_envs_were_restored() {
-    use gbac_envs::{ActionSpace, Actions, EnvError, ObservationSpec, VecEnv, VecStep};
+    use gbac_envs::{ActionSpace, Actions, EnvError, FrameShape, VecEnv, VecStep};
     struct Forgetful(ThreadedVecEnv<EpisodeStatistics<Catch>>);
     impl VecEnv for Forgetful {
         fn num_envs(&self) -> usize {
             self.0.num_envs()
         }
-        fn observation_spec(&self) -> ObservationSpec {
+        fn observation_spec(&self) -> FrameShape {
             self.0.observation_spec()
         }
         fn action_space(&self) -> &ActionSpace {
@@ -331,6 +334,24 @@ fn mismatched_envs_are_refused() {
         .unwrap()
         .to_string();
     assert!(err.contains("multiple of num_minibatches"), "{err}");
+    // Frames of the same size but another shape (32x40 against the envs' 40x32).
+    let transposed = PpoLstmConfig::new(
+        gbac_networks::FrameShape::new(1, 32, 40),
+        ActionSpec::Discrete(3),
+    )
+    .with_layers(Some(vec![ConvLayer::square(8, 4, 2)]))
+    .with_hidden(16)
+    .with_lstm_hidden(8)
+    .init(&device)
+    .unwrap();
+    let err = Trainer::new(transposed, envs(8), config(10_000))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("frames are 1x40x32, the model reads 1x32x40"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -417,13 +438,17 @@ fn stop_and_resume_equals_an_uninterrupted_run() {
     let device = Device::flex().autodiff();
     straight_vs_resumed(|| small_ppo_lstm(&device));
     straight_vs_resumed(|| {
-        gbac_networks::GbacConfig::new(1, 40, 32, 8, 2, ActionSpec::Discrete(3))
-            .with_h_g(32)
-            .with_h_l(16)
-            .with_lstm_hidden(16)
-            .with_locator_hidden(8)
-            .init(&device)
-            .unwrap()
+        gbac_networks::GbacConfig::new(
+            gbac_networks::FrameShape::new(1, 40, 32),
+            gbac_networks::RetinaConfig::new(8, 2),
+            ActionSpec::Discrete(3),
+        )
+        .with_h_g(32)
+        .with_h_l(16)
+        .with_lstm_hidden(16)
+        .with_locator_hidden(8)
+        .init(&device)
+        .unwrap()
     });
 }
 
@@ -459,17 +484,20 @@ fn a_nan_stops_the_run_and_keeps_the_last_good_checkpoint() {
     let device = Device::flex().autodiff();
     let mut rewards = vec![0.5f32; 40];
     rewards.push(f32::NAN);
-    let spec = gbac_envs::ObservationSpec::new(1, 24, 24);
+    let spec = gbac_envs::FrameShape::new(1, 24, 24);
     let envs = (0..2)
         .map(|_| ScriptedEnv::new(spec, 10_000).with_rewards(rewards.clone()))
         .collect();
     let envs = ThreadedVecEnv::new(envs).unwrap();
-    let model = PpoLstmConfig::new(1, 24, 24, ActionSpec::Discrete(4))
-        .with_layers(Some(vec![ConvLayer::square(8, 4, 2)]))
-        .with_hidden(16)
-        .with_lstm_hidden(8)
-        .init(&device)
-        .unwrap();
+    let model = PpoLstmConfig::new(
+        gbac_networks::FrameShape::new(1, 24, 24),
+        ActionSpec::Discrete(4),
+    )
+    .with_layers(Some(vec![ConvLayer::square(8, 4, 2)]))
+    .with_hidden(16)
+    .with_lstm_hidden(8)
+    .init(&device)
+    .unwrap();
     let config = TrainConfig {
         num_envs: 2,
         num_steps: 32,

@@ -9,13 +9,17 @@ use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 
 fn model(device: &Device) -> Gbac {
-    GbacConfig::new(1, 24, 24, 6, 2, ActionSpec::Discrete(3))
-        .with_h_g(16)
-        .with_h_l(8)
-        .with_lstm_hidden(8)
-        .with_locator_hidden(8)
-        .init(device)
-        .unwrap()
+    GbacConfig::new(
+        gbac_networks::FrameShape::new(1, 24, 24),
+        gbac_networks::RetinaConfig::new(6, 2),
+        ActionSpec::Discrete(3),
+    )
+    .with_h_g(16)
+    .with_h_l(8)
+    .with_lstm_hidden(8)
+    .with_locator_hidden(8)
+    .init(device)
+    .unwrap()
 }
 
 /// A rollout on blank frames whose advantage is `+1` where the sampled location's row is

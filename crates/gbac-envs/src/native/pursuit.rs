@@ -6,7 +6,7 @@ use rand::{RngExt, SeedableRng};
 use super::fill_rect;
 use crate::env::{Env, Info, Reset, Step};
 use crate::error::EnvError;
-use crate::space::{Action, ActionSpace, ObservationSpec};
+use crate::space::{Action, ActionSpace, FrameShape};
 
 /// Pixel value of the cursor.
 const CURSOR: u8 = 255;
@@ -225,8 +225,8 @@ impl Env for Pursuit {
         Ok(())
     }
 
-    fn observation_spec(&self) -> ObservationSpec {
-        ObservationSpec::new(1, self.config.height, self.config.width)
+    fn observation_spec(&self) -> FrameShape {
+        FrameShape::new(1, self.config.height, self.config.width)
     }
 
     fn action_space(&self) -> &ActionSpace {

@@ -2,7 +2,7 @@
 
 use crate::env::{Env, Reset, Step};
 use crate::error::EnvError;
-use crate::space::{Action, ActionSpace, ObservationSpec};
+use crate::space::{Action, ActionSpace, FrameShape};
 use crate::wrappers::{forward_internals, inner_access};
 
 /// How RGB becomes gray.
@@ -103,8 +103,8 @@ impl<E: Env> Env for Grayscale<E> {
 
     forward_internals!();
 
-    fn observation_spec(&self) -> ObservationSpec {
-        ObservationSpec {
+    fn observation_spec(&self) -> FrameShape {
+        FrameShape {
             channels: 1,
             ..self.inner.observation_spec()
         }
@@ -316,9 +316,9 @@ impl<E: Env> Env for Resize<E> {
 
     forward_internals!();
 
-    fn observation_spec(&self) -> ObservationSpec {
+    fn observation_spec(&self) -> FrameShape {
         let [height, width] = self.resize.dst;
-        ObservationSpec {
+        FrameShape {
             height,
             width,
             ..self.inner.observation_spec()
@@ -397,9 +397,9 @@ impl<E: Env> Env for FrameStack<E> {
 
     forward_internals!();
 
-    fn observation_spec(&self) -> ObservationSpec {
+    fn observation_spec(&self) -> FrameShape {
         let spec = self.inner.observation_spec();
-        ObservationSpec {
+        FrameShape {
             channels: self.k * spec.channels,
             ..spec
         }

@@ -40,7 +40,7 @@ macro_rules! forward_internals {
 /// Forwards the spaces of a wrapper that changes neither.
 macro_rules! forward_spaces {
     () => {
-        fn observation_spec(&self) -> $crate::ObservationSpec {
+        fn observation_spec(&self) -> $crate::FrameShape {
             self.inner.observation_spec()
         }
 
