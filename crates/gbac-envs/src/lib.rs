@@ -1,6 +1,6 @@
 //! Environments for gbac's agents, with gymnasium 1.x semantics in Rust.
 //!
-//! - [`Env`]: one environment; `u8` frames `[C, H, W]` described by an
+//! - [`Env`]: one environment; `u8` frames `[C, H, W]` described by a
 //!   [`FrameShape`], [`ActionSpace::Discrete`] or [`ActionSpace::Box`] actions.
 //! - [`VecEnv`] and [`ThreadedVecEnv`]: N environments stepped in parallel into one
 //!   contiguous `[N, C, H, W]` buffer that the retina reads in place, with same-step
@@ -44,3 +44,8 @@ pub use env::{Env, EpisodeStats, Info, Reset, Step};
 pub use error::EnvError;
 pub use space::{Action, ActionSpace, ActionSpec, Actions, FrameShape};
 pub use vec_env::{Parallelism, ThreadedVecEnv, VecEnv, VecStep};
+
+/// The README's examples, compiled and run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

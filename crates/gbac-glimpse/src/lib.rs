@@ -38,3 +38,8 @@ pub use error::GlimpseError;
 pub use pixel::Pixel;
 pub use retina::{PatchBox, Retina};
 pub use sampler::LocationSampler;
+
+/// The README's examples, compiled and run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

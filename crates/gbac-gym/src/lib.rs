@@ -60,3 +60,8 @@ pub use provision::Provisioner;
 pub use python::{ENVPOOL, GYMNASIUM, PYTHON_VAR, Python, PythonSource, Requirements, cache_root};
 pub use remote::RemoteEnv;
 pub use vec_env::GymVecEnv;
+
+/// The README's examples, compiled and run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

@@ -61,3 +61,8 @@ pub const DEFAULT_INIT_SEED: u64 = 0x6bac;
 pub(crate) fn default_init_rng() -> rand::rngs::Xoshiro256PlusPlus {
     rand::SeedableRng::seed_from_u64(DEFAULT_INIT_SEED)
 }
+
+/// The README's examples, compiled and run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

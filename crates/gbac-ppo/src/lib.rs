@@ -42,3 +42,8 @@ pub use metrics::{EpisodeRecord, Metrics, explained_variance, read_json_lines};
 pub use rollout::{Minibatch, Rollout};
 pub use trainer::{CheckpointEvery, Probe, ProgressMode, RunDir, TrainSummary, Trainer};
 pub use update::{Optimizers, UpdateStats, ppo_update};
+
+/// The README's examples, compiled and run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

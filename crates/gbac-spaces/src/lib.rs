@@ -29,3 +29,8 @@ mod frame;
 pub use action::{Action, ActionSpace, ActionSpec, Actions};
 pub use error::SpaceError;
 pub use frame::FrameShape;
+
+/// The README's examples, compiled and run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;
