@@ -8,8 +8,8 @@ use super::results::{RESULTS_FILE, Results, mean_std};
 use super::{Experiment, ModelTask, Result};
 use gbac_envs::VecEnv;
 use gbac_envs::wrappers::{ObservationNormalizer, RunningMeanStd};
-use gbac_networks::{Act, ActMode, Agent, Frames};
-use gbac_ppo::{Checkpoint, RunDir, load_model_bytes};
+use gbac_networks::{Act, ActMode, Agent};
+use gbac_ppo::{Checkpoint, Observer, RunDir, act_and_step, load_model_bytes};
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 
@@ -143,7 +143,7 @@ pub(crate) fn play_episodes<A: Agent, V: VecEnv>(
     episodes: usize,
     seed: u64,
     mode: ActMode,
-    mut norm: Option<ObservationNormalizer>,
+    norm: Option<ObservationNormalizer>,
     mut on: impl FnMut(TestEvent<'_>),
 ) -> Result<Vec<f64>> {
     let n = envs.num_envs();
@@ -153,34 +153,35 @@ pub(crate) fn play_episodes<A: Agent, V: VecEnv>(
     let mut starts = vec![true; n];
     let mut state = model.initial_state(n);
     let mut returns = Vec::with_capacity(episodes);
-    let mut normalised = vec![0.0f32; if norm.is_some() { n * frame_len } else { 0 }];
+    // Normalised with the run's statistics, frozen.
+    let mut observer = Observer::new(norm);
+    observer.observe(envs.observations(), n, false);
     while returns.len() < episodes {
-        let frames = match &mut norm {
-            Some(norm) => {
-                norm.normalize(envs.observations(), n, false, &mut normalised);
-                Frames::F32(&normalised)
+        let episodes_done = returns.len();
+        let step = act_and_step(
+            model,
+            envs,
+            &mut observer,
+            false,
+            &mut starts,
+            &state,
+            mode,
+            &mut rng,
+            |o| {
+                on(TestEvent::Acted {
+                    frame: &o.raw[..frame_len],
+                    act: o.act,
+                    episodes_done,
+                })
+            },
+        )?;
+        for (i, e) in &step.episodes {
+            if returns.len() < episodes {
+                returns.push(e.episode_return);
             }
-            None => Frames::U8(envs.observations()),
-        };
-        let act = model.act(frames, &starts, &state, mode, &mut rng)?;
-        on(TestEvent::Acted {
-            frame: &envs.observations()[..frame_len],
-            act: &act,
-            episodes_done: returns.len(),
-        });
-        let step = envs.step(&act.actions)?;
-        for (i, info) in step.infos.iter().enumerate() {
-            if let Some(e) = info.episode {
-                if returns.len() < episodes {
-                    returns.push(e.episode_return);
-                }
-                on(TestEvent::Finished { env: i });
-            }
+            on(TestEvent::Finished { env: *i });
         }
-        for (i, s) in starts.iter_mut().enumerate() {
-            *s = step.done(i);
-        }
-        state = act.state;
+        state = step.act.state;
     }
     Ok(returns)
 }

@@ -8,6 +8,7 @@ use std::sync::OnceLock;
 
 use gbac_glimpse::{FrameShape, Retina, RetinaConfig};
 use gbac_ppo::{EpisodeRecord, RunDir};
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::colors::colormaps::ViridisRGB;
 
@@ -208,21 +209,10 @@ pub fn heatmap(recording: &Recording, retina: &Retina, title: &str, out: &Path) 
         width: w,
         ..
     } = recording.frame;
-    let (rows, cols) = (h.div_ceil(CELL), w.div_ceil(CELL));
-    let mut counts = vec![0u32; rows * cols];
-    for location in recording.locations.iter().flatten() {
-        let [r0, c0, r1, c1] = retina.boxes(*location)[0];
-        let (r, c) = ((r0 + r1) / 2, (c0 + c1) / 2);
-        counts[(r / CELL).min(rows - 1) * cols + (c / CELL).min(cols - 1)] += 1;
-    }
+    let cols = w.div_ceil(CELL);
+    let counts = glimpse_counts(recording, retina);
     let max = counts.iter().copied().max().unwrap_or(0).max(1);
-    let mut mean = vec![0f64; h * w];
-    for t in 0..recording.len() {
-        for (m, &v) in mean.iter_mut().zip(&recording.frame_at(t)[..h * w]) {
-            *m += f64::from(v);
-        }
-    }
-    let n = recording.len().max(1) as f64;
+    let mean = mean_frame(recording);
     let scale = (480.0 / h as f64).max(1.0);
     let (pw, ph) = ((w as f64 * scale) as u32, (h as f64 * scale) as u32);
     let left_w = (pw + 90).max(560);
@@ -248,7 +238,7 @@ pub fn heatmap(recording: &Recording, retina: &Retina, title: &str, out: &Path) 
         .draw_series((0..h).flat_map(|r| {
             let mean = &mean;
             (0..w).map(move |c| {
-                let v = (mean[r * w + c] / n) as u8;
+                let v = mean[r * w + c] as u8;
                 Rectangle::new(
                     [(c as f64, r as f64), (c as f64 + 1.0, r as f64 + 1.0)],
                     RGBColor(v, v, v).filled(),
@@ -272,8 +262,42 @@ pub fn heatmap(recording: &Recording, retina: &Retina, title: &str, out: &Path) 
                 }),
         )
         .map_err(|e| pe(out, e))?;
-    // The colour scale.
-    let mut bar = ChartBuilder::on(&right)
+    colour_bar(&right, max, out)?;
+    root.present().map_err(|e| pe(out, e))?;
+    Ok(())
+}
+
+/// Glimpse centres per `CELL x CELL` cell of the frame (the first patch's centre),
+/// row-major over `ceil(H / CELL) x ceil(W / CELL)` cells.
+fn glimpse_counts(recording: &Recording, retina: &Retina) -> Vec<u32> {
+    let (h, w) = (recording.frame.height, recording.frame.width);
+    let (rows, cols) = (h.div_ceil(CELL), w.div_ceil(CELL));
+    let mut counts = vec![0u32; rows * cols];
+    for location in recording.locations.iter().flatten() {
+        let [r0, c0, r1, c1] = retina.boxes(*location)[0];
+        let (r, c) = ((r0 + r1) / 2, (c0 + c1) / 2);
+        counts[(r / CELL).min(rows - 1) * cols + (c / CELL).min(cols - 1)] += 1;
+    }
+    counts
+}
+
+/// The recording's mean frame (first channel), `H * W` values in `0..=255`.
+fn mean_frame(recording: &Recording) -> Vec<f64> {
+    let (h, w) = (recording.frame.height, recording.frame.width);
+    let mut mean = vec![0f64; h * w];
+    for t in 0..recording.len() {
+        for (m, &v) in mean.iter_mut().zip(&recording.frame_at(t)[..h * w]) {
+            *m += f64::from(v);
+        }
+    }
+    let n = recording.len().max(1) as f64;
+    mean.iter_mut().for_each(|m| *m /= n);
+    mean
+}
+
+/// The heatmap's colour scale, 0 to `max` glimpses, on `area`.
+fn colour_bar(area: &DrawingArea<BitMapBackend<'_>, Shift>, max: u32, out: &Path) -> Result<()> {
+    let mut bar = ChartBuilder::on(area)
         .margin_top(40)
         .margin_bottom(45)
         .margin_right(50)
@@ -299,7 +323,6 @@ pub fn heatmap(recording: &Recording, retina: &Retina, title: &str, out: &Path) 
         )
     }))
     .map_err(|e| pe(out, e))?;
-    root.present().map_err(|e| pe(out, e))?;
     Ok(())
 }
 
@@ -397,6 +420,9 @@ pub(super) fn run_images(exp: &Experiment, dir: &Path, recording: &Recording) ->
 /// A report row's key: game, model, patches, glimpse size.
 type RowKey = (String, String, Option<usize>, Option<usize>);
 
+/// Runs by their row of the report, each with its directory.
+type Groups = BTreeMap<RowKey, Vec<(PathBuf, Results)>>;
+
 /// Writes `report.md` and its images into `out` from the run directories `dirs` (each with
 /// a `results.json`), one table row per (game, model, glimpse) with mean +- std over seeds.
 /// Returns the report's path.
@@ -405,17 +431,7 @@ type RowKey = (String, String, Option<usize>, Option<usize>);
 /// No run with results among `dirs`; file or drawing errors.
 pub fn write_report(dirs: &[PathBuf], out: &Path) -> Result<PathBuf> {
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
-    let mut groups: BTreeMap<RowKey, Vec<(PathBuf, Results)>> = BTreeMap::new();
-    let mut skipped = Vec::new();
-    for dir in dirs {
-        match Results::load(dir) {
-            Ok(r) => groups
-                .entry((r.game.clone(), r.algo.clone(), r.patches, r.glimpse))
-                .or_default()
-                .push((dir.clone(), r)),
-            Err(e) => skipped.push(format!("- `{}`: {e}", dir.display())),
-        }
-    }
+    let (groups, skipped) = load_groups(dirs);
     if groups.is_empty() {
         return Err(format!(
             "none of the {} directories has results.json: evaluate them first",
@@ -439,60 +455,8 @@ pub fn write_report(dirs: &[PathBuf], out: &Path) -> Result<PathBuf> {
                 (Some(p), Some(g)) => format!("{p}p x {g}"),
                 _ => "full frame".into(),
             };
-            let tests: Vec<f64> = runs.iter().map(|(_, r)| r.test_mean).collect();
-            let trains: Vec<f64> = runs.iter().filter_map(|(_, r)| r.train_max_avg).collect();
-            let (tm, ts) = mean_std(&tests);
-            let (rm, rs) = mean_std(&trains);
-            let rate = runs.iter().map(|(_, r)| r.steps_per_s).sum::<f64>() / runs.len() as f64;
-            let r0 = &runs[0].1;
-            let _ = writeln!(
-                md,
-                "| {algo} | {glimpse_name} | {} | {} | {} | {} | {tm:.2} +- {ts:.2} | {rate:.0} |",
-                r0.pixels_per_step,
-                r0.parameters,
-                runs.iter()
-                    .map(|(_, r)| r.seed.to_string())
-                    .collect::<Vec<_>>()
-                    .join(", "),
-                if trains.is_empty() {
-                    "-".into()
-                } else {
-                    format!("{rm:.2} +- {rs:.2}")
-                },
-            );
-            let slug = format!("{game}-{algo}-{}", glimpse_name.replace(' ', ""));
-            let curves: Vec<(String, Vec<EpisodeRecord>)> = runs
-                .iter()
-                .map(|(d, r)| {
-                    (
-                        format!("seed {}", r.seed),
-                        read_episodes(d).unwrap_or_default(),
-                    )
-                })
-                .collect();
-            let curve = format!("{slug}-curves.png");
-            learning_curves(
-                &curves,
-                &format!("{game}: {algo}, {glimpse_name}"),
-                &out.join(&curve),
-            )?;
-            let _ = writeln!(
-                images,
-                "### {algo}, {glimpse_name}\n\n![learning curves]({curve})\n"
-            );
-            let (dir, r) = &runs[0];
-            for (file, what) in [
-                ("heatmap.png", "glimpse heatmap"),
-                ("episode.gif", "test episode"),
-            ] {
-                let src = dir.join(file);
-                if src.is_file() {
-                    let name = format!("{slug}-s{}-{file}", r.seed);
-                    std::fs::copy(&src, out.join(&name))
-                        .map_err(|e| format!("{}: {e}", src.display()))?;
-                    let _ = writeln!(images, "![{what}, seed {}]({name})\n", r.seed);
-                }
-            }
+            md += &table_row(algo, &glimpse_name, runs);
+            images += &row_pictures(&game, algo, &glimpse_name, runs, out)?;
         }
         md += "\n";
         md += &images;
@@ -505,4 +469,90 @@ pub fn write_report(dirs: &[PathBuf], out: &Path) -> Result<PathBuf> {
     let path = out.join("report.md");
     std::fs::write(&path, md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     Ok(path)
+}
+
+/// Runs with results, grouped by game, model and glimpse; and a line for each directory
+/// without readable results.
+fn load_groups(dirs: &[PathBuf]) -> (Groups, Vec<String>) {
+    let mut groups = Groups::new();
+    let mut skipped = Vec::new();
+    for dir in dirs {
+        match Results::load(dir) {
+            Ok(r) => groups
+                .entry((r.game.clone(), r.algo.clone(), r.patches, r.glimpse))
+                .or_default()
+                .push((dir.clone(), r)),
+            Err(e) => skipped.push(format!("- `{}`: {e}", dir.display())),
+        }
+    }
+    (groups, skipped)
+}
+
+/// One model's row of the game's table: its seeds' test and training averages.
+fn table_row(algo: &str, glimpse_name: &str, runs: &[(PathBuf, Results)]) -> String {
+    let tests: Vec<f64> = runs.iter().map(|(_, r)| r.test_mean).collect();
+    let trains: Vec<f64> = runs.iter().filter_map(|(_, r)| r.train_max_avg).collect();
+    let (tm, ts) = mean_std(&tests);
+    let (rm, rs) = mean_std(&trains);
+    let rate = runs.iter().map(|(_, r)| r.steps_per_s).sum::<f64>() / runs.len() as f64;
+    let r0 = &runs[0].1;
+    format!(
+        "| {algo} | {glimpse_name} | {} | {} | {} | {} | {tm:.2} +- {ts:.2} | {rate:.0} |\n",
+        r0.pixels_per_step,
+        r0.parameters,
+        runs.iter()
+            .map(|(_, r)| r.seed.to_string())
+            .collect::<Vec<_>>()
+            .join(", "),
+        if trains.is_empty() {
+            "-".into()
+        } else {
+            format!("{rm:.2} +- {rs:.2}")
+        },
+    )
+}
+
+/// One model's pictures: its seeds' learning curves, drawn into `out`, and the first
+/// seed's heatmap and test-episode GIF, copied there; returns their markdown.
+fn row_pictures(
+    game: &str,
+    algo: &str,
+    glimpse_name: &str,
+    runs: &[(PathBuf, Results)],
+    out: &Path,
+) -> Result<String> {
+    let mut images = String::new();
+    let slug = format!("{game}-{algo}-{}", glimpse_name.replace(' ', ""));
+    let curves: Vec<(String, Vec<EpisodeRecord>)> = runs
+        .iter()
+        .map(|(d, r)| {
+            (
+                format!("seed {}", r.seed),
+                read_episodes(d).unwrap_or_default(),
+            )
+        })
+        .collect();
+    let curve = format!("{slug}-curves.png");
+    learning_curves(
+        &curves,
+        &format!("{game}: {algo}, {glimpse_name}"),
+        &out.join(&curve),
+    )?;
+    let _ = writeln!(
+        images,
+        "### {algo}, {glimpse_name}\n\n![learning curves]({curve})\n"
+    );
+    let (dir, r) = &runs[0];
+    for (file, what) in [
+        ("heatmap.png", "glimpse heatmap"),
+        ("episode.gif", "test episode"),
+    ] {
+        let src = dir.join(file);
+        if src.is_file() {
+            let name = format!("{slug}-s{}-{file}", r.seed);
+            std::fs::copy(&src, out.join(&name)).map_err(|e| format!("{}: {e}", src.display()))?;
+            let _ = writeln!(images, "![{what}, seed {}]({name})\n", r.seed);
+        }
+    }
+    Ok(images)
 }

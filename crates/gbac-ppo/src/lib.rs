@@ -31,6 +31,7 @@ mod gae;
 pub mod grads;
 mod metrics;
 mod rollout;
+mod stepping;
 mod trainer;
 mod update;
 
@@ -40,6 +41,7 @@ pub use error::PpoError;
 pub use gae::gae;
 pub use metrics::{EpisodeRecord, Metrics, explained_variance, read_json_lines};
 pub use rollout::{Minibatch, Rollout};
+pub use stepping::{Acted, EnvStep, Observer, act_and_step};
 pub use trainer::{CheckpointEvery, Probe, ProgressMode, RunDir, TrainSummary, Trainer};
 pub use update::{Optimizers, UpdateStats, ppo_update};
 

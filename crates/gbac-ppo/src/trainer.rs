@@ -11,7 +11,7 @@ use std::time::Instant;
 use gbac_envs::VecEnv;
 use gbac_envs::wrappers::ObservationNormalizer;
 use gbac_networks::lstm::LstmState;
-use gbac_networks::{ActMode, Agent, Frames, RecurrentState};
+use gbac_networks::{ActMode, Agent, RecurrentState};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
@@ -21,6 +21,7 @@ use crate::metrics::{
     EpisodeRecord, JsonLines, Metrics, cut_back, explained_variance, location_moments,
 };
 use crate::rollout::Rollout;
+use crate::stepping::{EnvStep, Observer, act_and_step};
 use crate::update::{Optimizers, ppo_update};
 use crate::{PpoError, TrainConfig, gae};
 
@@ -192,8 +193,7 @@ pub struct Trainer<A: Agent + Clone, V: VecEnv> {
     best_written: Option<Instant>,
     last_metrics: Option<Metrics>,
     /// Per-pixel observation normalisation (CarRacing), with the current frames normalised.
-    obs_norm: Option<ObservationNormalizer>,
-    obs_buf: Vec<f32>,
+    observer: Observer,
     probe: Option<Probe<A>>,
     /// For a resumed trainer: whether the envs and the rollout position were restored.
     resumed_exactly: Option<bool>,
@@ -234,13 +234,27 @@ fn cut_logs_back(run: &RunDir, update: u64, global_step: u64) -> Result<(), PpoE
     Ok(())
 }
 
-/// The frames the model reads now: the envs' own, or their normalised copy.
-fn current<'a>(norm: &Option<ObservationNormalizer>, buf: &'a [f32], raw: &'a [u8]) -> Frames<'a> {
-    if norm.is_some() {
-        Frames::F32(buf)
-    } else {
-        Frames::U8(raw)
+/// Truncation: adds `gamma` times the value of each truncated env's final frame to its
+/// reward `rewards[i]` (the return is cut only on termination; the recursion is cut on both
+/// by the next start flag).
+fn bootstrap_truncated<A: Agent>(
+    valid: &A,
+    observer: &mut Observer,
+    step: &EnvStep,
+    gamma: f64,
+    rewards: &mut [f32],
+) -> Result<(), PpoError> {
+    if step.truncated.is_empty() {
+        return Ok(());
     }
+    let sub = step.act.state.select(&step.truncated);
+    let mut finals_f32 = Vec::new();
+    let frames = observer.frozen(&step.finals, step.truncated.len(), &mut finals_f32);
+    let v = valid.value(frames, &vec![false; step.truncated.len()], &sub)?;
+    for (k, &i) in step.truncated.iter().enumerate() {
+        rewards[i] += (gamma * f64::from(v[k])) as f32;
+    }
+    Ok(())
 }
 
 fn update_rng(seed: u64, update: u64) -> Xoshiro256PlusPlus {
@@ -276,16 +290,14 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         let frame_len = frame.len();
         envs.reset(config.seed)?;
         let n = config.num_envs;
-        let mut obs_buf = Vec::new();
-        let obs_norm = config.normalize_observations.then(|| {
-            let mut norm = ObservationNormalizer::new(frame_len);
-            obs_buf = vec![0.0; n * frame_len];
-            norm.normalize(envs.observations(), n, true, &mut obs_buf);
-            norm
-        });
+        let mut observer = Observer::new(
+            config
+                .normalize_observations
+                .then(|| ObservationNormalizer::new(frame_len)),
+        );
+        observer.observe(envs.observations(), n, true);
         Ok(Self {
-            obs_norm,
-            obs_buf,
+            observer,
             probe: None,
             optimizers: Optimizers::new(&model, &config),
             state: model.valid().initial_state(n),
@@ -361,8 +373,10 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         let restored_norm = m.obs_norm.clone();
         let exact = trainer.restore_rollout(&ckpt.env_state, &ckpt.rollout_state);
         trainer.resumed_exactly = Some(exact);
-        if let (Some(stats), true) = (restored_norm, trainer.obs_norm.is_some()) {
-            trainer.obs_norm = Some(ObservationNormalizer::from_stats(stats));
+        if let (Some(stats), true) = (restored_norm, trainer.observer.normalizer().is_some()) {
+            trainer
+                .observer
+                .set_normalizer(ObservationNormalizer::from_stats(stats));
         }
         if !exact {
             // The envs cannot be restored: restart them with seeds no earlier run used.
@@ -377,11 +391,11 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                 .wrapping_add(m.update.wrapping_mul(trainer.config.num_envs as u64));
             trainer.envs.reset(seed)?;
         }
-        if let Some(norm) = &mut trainer.obs_norm {
-            // Restored frames were counted in the saved statistics; a restart's are new.
-            let n = trainer.config.num_envs;
-            norm.normalize(trainer.envs.observations(), n, !exact, &mut trainer.obs_buf);
-        }
+        // Restored frames were counted in the saved statistics; a restart's are new.
+        let n = trainer.config.num_envs;
+        trainer
+            .observer
+            .observe(trainer.envs.observations(), n, !exact);
         cut_logs_back(&run, m.update, m.global_step)?;
         trainer.with_run_dir(run.root)
     }
@@ -608,7 +622,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             best_avg_return: self.best_avg,
             elapsed_s: self.elapsed_before + started.elapsed().as_secs_f64(),
             config: self.config.clone(),
-            obs_norm: self.obs_norm.as_ref().map(|n| n.stats().clone()),
+            obs_norm: self.observer.normalizer().map(|n| n.stats().clone()),
         }
     }
 
@@ -830,66 +844,45 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             if r.chunks > 1 && t > 0 && t % seq_len == 0 {
                 r.chunk_states.push(self.state.clone());
             }
-            let t0 = Instant::now();
-            let frames = current(&self.obs_norm, &self.obs_buf, self.envs.observations());
-            let act = valid.act(frames, &self.starts, &self.state, ActMode::Sample, rng)?;
-            r.push(frames, &self.starts, &act);
-            inference_s += t0.elapsed().as_secs_f64();
-            let t1 = Instant::now();
-            let step = self.envs.step(&act.actions)?;
+            let step = act_and_step(
+                &valid,
+                &mut self.envs,
+                &mut self.observer,
+                true,
+                &mut self.starts,
+                &self.state,
+                ActMode::Sample,
+                rng,
+                |o| r.push(o.frames, o.starts, o.act),
+            )?;
+            (inference_s, env_s) = (inference_s + step.inference_s, env_s + step.env_s);
             self.global_step += n as u64;
             let first_reward = r.rewards.len();
-            r.rewards.extend_from_slice(step.rewards);
-            // Truncation: bootstrap from the final observation's value (the return is cut
-            // only on termination; the recursion is cut on both by the next start flag).
-            let truncated: Vec<usize> = (0..n)
-                .filter(|&i| step.truncated[i] && !step.terminated[i])
-                .collect();
-            let mut finals = Vec::with_capacity(truncated.len() * self.frame_len);
-            for &i in &truncated {
-                finals.extend_from_slice(
-                    step.final_observation(i)
-                        .expect("a truncated env keeps its final frame"),
-                );
-            }
-            for info in step.infos {
-                if let Some(e) = info.episode {
-                    finished.push(EpisodeRecord {
-                        global_step: self.global_step,
-                        episodic_return: e.episode_return,
-                        episodic_length: e.length,
-                    });
-                }
-            }
-            // The frames after the step stay in the VecEnv's buffer; only the flags are kept.
-            for (i, start) in self.starts.iter_mut().enumerate() {
-                *start = step.done(i);
-            }
-            if let Some(norm) = &mut self.obs_norm {
-                norm.normalize(self.envs.observations(), n, true, &mut self.obs_buf);
-            }
-            env_s += t1.elapsed().as_secs_f64();
+            r.rewards.extend_from_slice(&step.rewards);
+            finished.extend(step.episodes.iter().map(|(_, e)| EpisodeRecord {
+                global_step: self.global_step,
+                episodic_return: e.episode_return,
+                episodic_length: e.length,
+            }));
             let t2 = Instant::now();
-            if !truncated.is_empty() {
-                let sub = act.state.select(&truncated);
-                let mut finals_f32 = Vec::new();
-                let frames = match &mut self.obs_norm {
-                    Some(norm) => {
-                        finals_f32.resize(finals.len(), 0.0);
-                        norm.normalize(&finals, truncated.len(), false, &mut finals_f32);
-                        Frames::F32(&finals_f32)
-                    }
-                    None => Frames::U8(&finals),
-                };
-                let v = valid.value(frames, &vec![false; truncated.len()], &sub)?;
-                for (k, &i) in truncated.iter().enumerate() {
-                    r.rewards[first_reward + i] += (self.config.gamma * f64::from(v[k])) as f32;
-                }
-            }
+            bootstrap_truncated(
+                &valid,
+                &mut self.observer,
+                &step,
+                self.config.gamma,
+                &mut r.rewards[first_reward..],
+            )?;
             inference_s += t2.elapsed().as_secs_f64();
-            self.state = act.state;
+            self.state = step.act.state;
         }
-        for e in &finished {
+        self.remember(&finished);
+        self.finish_rollout(&valid, &mut r)?;
+        Ok((r, finished, [env_s, inference_s]))
+    }
+
+    /// Counts `finished` episodes and keeps the last 100 for the running average.
+    fn remember(&mut self, finished: &[EpisodeRecord]) {
+        for e in finished {
             self.episodes += 1;
             if self.recent.len() == 100 {
                 self.recent.pop_front();
@@ -897,8 +890,13 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             self.recent
                 .push_back((e.episodic_return, e.episodic_length));
         }
+    }
+
+    /// Advantages and returns of a collected rollout (GAE, bootstrapped from the value of
+    /// the envs' current frames), and its closing start flags.
+    fn finish_rollout<M: Agent>(&self, valid: &M, r: &mut Rollout) -> Result<(), PpoError> {
         let next_value = valid.value(
-            current(&self.obs_norm, &self.obs_buf, self.envs.observations()),
+            self.observer.frames(self.envs.observations()),
             &self.starts,
             &self.state,
         )?;
@@ -914,6 +912,6 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         r.advantages = adv;
         r.returns = ret;
         r.finish(&self.starts);
-        Ok((r, finished, [env_s, inference_s]))
+        Ok(())
     }
 }

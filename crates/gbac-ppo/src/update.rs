@@ -7,13 +7,13 @@ use burn::module::ParamId;
 use burn::optim::ModuleOptimizer;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
-use gbac_networks::Agent;
+use gbac_networks::{Agent, Evaluation};
 use rand::Rng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use crate::grads::clip_global_grad_norm_per_set;
-use crate::rollout::Rollout;
+use crate::rollout::{Minibatch, Rollout};
 use crate::{PpoError, TrainConfig};
 
 /// Adam for the action/critic/glimpse parameters and Adam for the location parameters, each
@@ -201,6 +201,207 @@ fn clipped_surrogate(
     (mean_over(a.max_pair(b), mask), kl, clipfrac)
 }
 
+/// One minibatch's loss and what it measured on the host.
+struct MinibatchLoss {
+    /// The total loss the optimisers step on.
+    loss: Tensor<1>,
+    stats: MinibatchStats,
+}
+
+/// One minibatch's host figures, summed into [`UpdateStats`].
+#[derive(Debug, Clone, Copy, Default)]
+struct MinibatchStats {
+    policy_loss: f64,
+    loc_loss: f64,
+    value_loss: f64,
+    action_entropy: f64,
+    loc_entropy: f64,
+    action_approx_kl: f64,
+    loc_approx_kl: f64,
+    action_clipfrac: f64,
+    loc_clipfrac: f64,
+    loc_used_frac: f64,
+}
+
+/// The location policy's terms: its clipped surrogate (with its KL and clip fraction) and
+/// its entropy, both over the samples whose location is glimpsed.
+struct LocationTerms {
+    /// The clipped surrogate, added to the loss.
+    surrogate_loss: Option<Tensor<1>>,
+    /// `loc_ent_coef` times the entropy, subtracted from the loss.
+    entropy_bonus: Option<Tensor<1>>,
+    surrogate: f64,
+    approx_kl: f64,
+    clipfrac: f64,
+    entropy: f64,
+    used_frac: f64,
+}
+
+fn location_terms(
+    eval_log_probs: Option<Tensor<1>>,
+    eval_entropy: Option<Tensor<1>>,
+    mb: &Minibatch,
+    adv: &Tensor<1>,
+    config: &TrainConfig,
+    device: &Device,
+) -> LocationTerms {
+    // A location chosen on an episode's last step is never glimpsed (the next frame starts
+    // an episode, glimpsed at the centre): it leaves the location terms, whose advantage
+    // would be noise for it. The paper code's quirk keeps every sample.
+    let quirk = config.quirks.minibatch_mean_location_ratio;
+    let mask =
+        (!quirk && !mb.location_mask.is_empty()).then(|| Mask::new(&mb.location_mask, device));
+    let mut terms = LocationTerms {
+        surrogate_loss: None,
+        entropy_bonus: None,
+        surrogate: 0.0,
+        approx_kl: 0.0,
+        clipfrac: 0.0,
+        entropy: 0.0,
+        used_frac: mask.as_ref().map_or(1.0, Mask::used_fraction),
+    };
+    if let Some(llp) = eval_log_probs {
+        let logratio = llp.sub(tensor(&mb.location_log_probs, device));
+        let logratio = if quirk {
+            // The paper code's quirk: one ratio per minibatch.
+            let [n] = logratio.dims();
+            logratio.mean().expand([n])
+        } else {
+            logratio
+        };
+        let (loss, kl, clipfrac) =
+            clipped_surrogate(logratio, adv, config.loc_clip_coef, mask.as_ref());
+        terms.surrogate = f64::from(loss.clone().into_scalar::<f32>());
+        (terms.approx_kl, terms.clipfrac) = (kl, clipfrac);
+        terms.surrogate_loss = Some(loss);
+    }
+    if let Some(h) = eval_entropy {
+        let h = mean_over(h, mask.as_ref());
+        terms.entropy = f64::from(h.clone().into_scalar::<f32>());
+        if config.loc_ent_coef > 0.0 {
+            terms.entropy_bonus = Some(h.mul_scalar(config.loc_ent_coef));
+        }
+    }
+    terms
+}
+
+/// Half the mean squared error of the values, clipped around the old values by
+/// `clip_coef` when `clip_vloss` (CleanRL's).
+fn value_loss(
+    values: Tensor<1>,
+    mb: &Minibatch,
+    config: &TrainConfig,
+    device: &Device,
+) -> Tensor<1> {
+    let returns = tensor(&mb.returns, device);
+    if config.clip_vloss {
+        let old = tensor(&mb.values, device);
+        let unclipped = values.clone().sub(returns.clone()).square();
+        let clipped = old
+            .clone()
+            .add(values.sub(old).clamp(-config.clip_coef, config.clip_coef))
+            .sub(returns)
+            .square();
+        unclipped.max_pair(clipped).mean().mul_scalar(0.5)
+    } else {
+        values.sub(returns).square().mean().mul_scalar(0.5)
+    }
+}
+
+/// The PPO loss of one minibatch evaluated by the model: the action policy's clipped
+/// surrogate, the location policy's terms, the value loss and the action entropy bonus.
+fn minibatch_loss(
+    eval: Evaluation,
+    mb: &Minibatch,
+    config: &TrainConfig,
+    device: &Device,
+) -> MinibatchLoss {
+    let adv = if config.norm_adv {
+        normalise(&mb.advantages)
+    } else {
+        mb.advantages.clone()
+    };
+    let adv = tensor(&adv, device);
+    let logratio = eval.action_log_probs.sub(tensor(&mb.log_probs, device));
+    let (pg_loss, kl, clipfrac) = clipped_surrogate(logratio, &adv, config.clip_coef, None);
+    let loc = location_terms(
+        eval.location_log_probs,
+        eval.location_entropy,
+        mb,
+        &adv,
+        config,
+        device,
+    );
+    let value_loss = value_loss(eval.values, mb, config, device);
+    let entropy = eval.action_entropy.mean();
+    let mut loss = pg_loss.clone();
+    if let Some(loc_loss) = loc.surrogate_loss {
+        loss = loss.add(loc_loss);
+    }
+    if let Some(bonus) = loc.entropy_bonus {
+        loss = loss.sub(bonus);
+    }
+    let loss = loss
+        .add(value_loss.clone().mul_scalar(config.vf_coef))
+        .sub(entropy.clone().mul_scalar(config.ent_coef));
+    MinibatchLoss {
+        loss,
+        stats: MinibatchStats {
+            policy_loss: f64::from(pg_loss.into_scalar::<f32>()),
+            loc_loss: loc.surrogate,
+            value_loss: f64::from(value_loss.into_scalar::<f32>()),
+            action_entropy: f64::from(entropy.into_scalar::<f32>()),
+            loc_entropy: loc.entropy,
+            action_approx_kl: kl,
+            loc_approx_kl: loc.approx_kl,
+            action_clipfrac: clipfrac,
+            loc_clipfrac: loc.clipfrac,
+            loc_used_frac: loc.used_frac,
+        },
+    }
+}
+
+impl UpdateStats {
+    /// Adds one minibatch's figures and its gradient norms (total, main, location).
+    fn add(&mut self, mb: &MinibatchStats, [norm, main, location]: [f64; 3]) {
+        self.policy_loss += mb.policy_loss;
+        self.loc_loss += mb.loc_loss;
+        self.value_loss += mb.value_loss;
+        self.action_entropy += mb.action_entropy;
+        self.loc_entropy += mb.loc_entropy;
+        self.action_approx_kl += mb.action_approx_kl;
+        self.loc_approx_kl += mb.loc_approx_kl;
+        self.action_clipfrac += mb.action_clipfrac;
+        self.loc_clipfrac += mb.loc_clipfrac;
+        self.loc_used_frac += mb.loc_used_frac;
+        self.grad_norm += norm;
+        self.grad_norm_main += main;
+        self.grad_norm_location += location;
+    }
+
+    /// The sums of `count` minibatches as their means.
+    fn into_means(mut self, count: f64) -> Self {
+        for v in [
+            &mut self.policy_loss,
+            &mut self.loc_loss,
+            &mut self.value_loss,
+            &mut self.action_entropy,
+            &mut self.loc_entropy,
+            &mut self.action_approx_kl,
+            &mut self.loc_approx_kl,
+            &mut self.action_clipfrac,
+            &mut self.loc_clipfrac,
+            &mut self.grad_norm,
+            &mut self.grad_norm_main,
+            &mut self.grad_norm_location,
+            &mut self.loc_used_frac,
+        ] {
+            *v /= count;
+        }
+        self
+    }
+}
+
 /// Run the update's epochs over `rollout`; returns the trained model and the mean stats.
 ///
 /// `lr_frac` scales both learning rates (linear annealing); `update` names the update in
@@ -219,92 +420,29 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
         .into_iter()
         .next()
         .expect("a model with parameters");
+    let non_finite = |what, value| PpoError::NonFinite {
+        update,
+        what,
+        value,
+    };
     let mut envs: Vec<usize> = (0..rollout.num_sequences()).collect();
     let per = config.sequences_per_minibatch();
     let mut stats = UpdateStats::default();
     let mut count = 0.0;
-    let mut used_frac = 0.0;
     for epoch in 0..config.update_epochs {
         envs.shuffle(rng);
-        let mut epoch_kl = 0.0;
-        let mut epoch_mbs = 0.0;
+        let (mut epoch_kl, mut epoch_mbs) = (0.0, 0.0);
         for chunk in envs.chunks(per) {
             let mb = rollout.minibatch(chunk);
-            let eval = model.evaluate(&mb.batch())?;
-            let adv = if config.norm_adv {
-                normalise(&mb.advantages)
-            } else {
-                mb.advantages.clone()
-            };
-            let adv = tensor(&adv, &device);
-
-            let logratio = eval.action_log_probs.sub(tensor(&mb.log_probs, &device));
-            let (pg_loss, kl, clipfrac) = clipped_surrogate(logratio, &adv, config.clip_coef, None);
-
-            let mut loss = pg_loss.clone();
-            let (mut loc_loss_v, mut loc_kl, mut loc_clipfrac, mut loc_entropy) =
-                (0.0, 0.0, 0.0, 0.0);
-            // A location chosen on an episode's last step is never glimpsed (the next frame
-            // starts an episode, glimpsed at the centre): it leaves the location terms, whose
-            // advantage would be noise for it. The paper code's quirk keeps every sample.
-            let quirk = config.quirks.minibatch_mean_location_ratio;
-            let loc_mask = (!quirk && !mb.location_mask.is_empty())
-                .then(|| Mask::new(&mb.location_mask, &device));
-            used_frac += loc_mask.as_ref().map_or(1.0, Mask::used_fraction);
-            if let Some(llp) = eval.location_log_probs {
-                let loc_logratio = llp.sub(tensor(&mb.location_log_probs, &device));
-                let loc_logratio = if quirk {
-                    // The paper code's quirk: one ratio per minibatch.
-                    let [n] = loc_logratio.dims();
-                    loc_logratio.mean().expand([n])
-                } else {
-                    loc_logratio
-                };
-                let (loc_loss, k, c) =
-                    clipped_surrogate(loc_logratio, &adv, config.loc_clip_coef, loc_mask.as_ref());
-                loc_loss_v = f64::from(loc_loss.clone().into_scalar::<f32>());
-                (loc_kl, loc_clipfrac) = (k, c);
-                loss = loss.add(loc_loss);
-            }
-            if let Some(h) = eval.location_entropy {
-                let h = mean_over(h, loc_mask.as_ref());
-                loc_entropy = f64::from(h.clone().into_scalar::<f32>());
-                if config.loc_ent_coef > 0.0 {
-                    loss = loss.sub(h.mul_scalar(config.loc_ent_coef));
-                }
-            }
-
-            let returns = tensor(&mb.returns, &device);
-            let value_loss = if config.clip_vloss {
-                let old = tensor(&mb.values, &device);
-                let unclipped = eval.values.clone().sub(returns.clone()).square();
-                let clipped = old
-                    .clone()
-                    .add(
-                        eval.values
-                            .sub(old)
-                            .clamp(-config.clip_coef, config.clip_coef),
-                    )
-                    .sub(returns)
-                    .square();
-                unclipped.max_pair(clipped).mean().mul_scalar(0.5)
-            } else {
-                eval.values.sub(returns).square().mean().mul_scalar(0.5)
-            };
-            let entropy = eval.action_entropy.mean();
-            let loss = loss
-                .add(value_loss.clone().mul_scalar(config.vf_coef))
-                .sub(entropy.clone().mul_scalar(config.ent_coef));
-
+            let MinibatchLoss {
+                loss,
+                stats: mb_stats,
+            } = minibatch_loss(model.evaluate(&mb.batch())?, &mb, config, &device);
             let loss_v = f64::from(loss.clone().into_scalar::<f32>());
             if !loss_v.is_finite() {
-                return Err(PpoError::NonFinite {
-                    update,
-                    what: "the PPO loss",
-                    value: loss_v,
-                });
+                return Err(non_finite("the PPO loss", loss_v));
             }
-            let (m, [norm, norm_main, norm_location]) = optimizers.step(
+            let (m, norms) = optimizers.step(
                 model,
                 loss,
                 config.learning_rate * lr_frac,
@@ -312,27 +450,12 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
                 config.max_grad_norm,
             );
             model = m;
-            if !norm.is_finite() {
-                return Err(PpoError::NonFinite {
-                    update,
-                    what: "the gradient norm",
-                    value: norm,
-                });
+            if !norms[0].is_finite() {
+                return Err(non_finite("the gradient norm", norms[0]));
             }
-            stats.policy_loss += f64::from(pg_loss.into_scalar::<f32>());
-            stats.loc_loss += loc_loss_v;
-            stats.value_loss += f64::from(value_loss.into_scalar::<f32>());
-            stats.action_entropy += f64::from(entropy.into_scalar::<f32>());
-            stats.loc_entropy += loc_entropy;
-            stats.action_approx_kl += kl;
-            stats.loc_approx_kl += loc_kl;
-            stats.action_clipfrac += clipfrac;
-            stats.loc_clipfrac += loc_clipfrac;
-            stats.grad_norm += norm;
-            stats.grad_norm_main += norm_main;
-            stats.grad_norm_location += norm_location;
+            stats.add(&mb_stats, norms);
             count += 1.0;
-            epoch_kl += kl;
+            epoch_kl += mb_stats.action_approx_kl;
             epoch_mbs += 1.0;
         }
         stats.epochs = epoch + 1;
@@ -343,24 +466,7 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
             break;
         }
     }
-    for v in [
-        &mut stats.policy_loss,
-        &mut stats.loc_loss,
-        &mut stats.value_loss,
-        &mut stats.action_entropy,
-        &mut stats.loc_entropy,
-        &mut stats.action_approx_kl,
-        &mut stats.loc_approx_kl,
-        &mut stats.action_clipfrac,
-        &mut stats.loc_clipfrac,
-        &mut stats.grad_norm,
-        &mut stats.grad_norm_main,
-        &mut stats.grad_norm_location,
-    ] {
-        *v /= count;
-    }
-    stats.loc_used_frac = used_frac / count;
-    Ok((model, stats))
+    Ok((model, stats.into_means(count)))
 }
 
 #[cfg(test)]
