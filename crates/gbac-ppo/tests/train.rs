@@ -528,3 +528,85 @@ fn a_nan_stops_the_run_and_keeps_the_last_good_checkpoint() {
     let err = gbac_ppo::Checkpoint::load(&path).err().unwrap().to_string();
     assert!(err.contains("truncated"), "{err}");
 }
+
+/// One shared step: the model acts on the frames it is shown, the envs step, the envs whose
+/// episode ended start the next, truncated envs hand over their final frame, finished
+/// episodes are reported with their env.
+#[test]
+fn act_and_step_marks_starts_and_keeps_truncated_final_frames() {
+    use gbac_envs::testing::ScriptedEnv;
+    use gbac_envs::wrappers::{EpisodeStatistics, TimeLimit};
+    use gbac_envs::{Env, VecEnv};
+    use gbac_networks::{ActMode, Agent};
+    use gbac_ppo::{Observer, act_and_step};
+    use rand::SeedableRng;
+    let device = Device::flex();
+    let spec = gbac_envs::FrameShape::new(1, 24, 24);
+    // Env 0 terminates after 2 steps; env 1 is truncated after 2 (its episodes run 10).
+    let envs: Vec<Box<dyn Env>> = vec![
+        Box::new(EpisodeStatistics::new(ScriptedEnv::new(spec, 2))),
+        Box::new(EpisodeStatistics::new(
+            TimeLimit::new(ScriptedEnv::new(spec, 10), 2).unwrap(),
+        )),
+    ];
+    let mut envs = ThreadedVecEnv::new(envs).unwrap();
+    envs.reset(0).unwrap();
+    let model = PpoLstmConfig::new(
+        gbac_networks::FrameShape::new(1, 24, 24),
+        ActionSpec::Discrete(4),
+    )
+    .with_layers(Some(vec![ConvLayer::square(8, 4, 2)]))
+    .with_hidden(16)
+    .with_lstm_hidden(8)
+    .init(&device)
+    .unwrap();
+    let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(0);
+    let mut observer = Observer::raw();
+    let mut starts = vec![true; 2];
+    let mut state = model.initial_state(2);
+    let mut seen = Vec::new();
+    for t in 0..2 {
+        let first_frame = envs.observations()[0];
+        let step = act_and_step(
+            &model,
+            &mut envs,
+            &mut observer,
+            false,
+            &mut starts,
+            &state,
+            ActMode::Sample,
+            &mut rng,
+            |o| seen.push((o.starts.to_vec(), o.raw[0], o.act.actions.len())),
+        )
+        .unwrap();
+        assert_eq!(seen[t].1, first_frame, "the model saw the envs' frames");
+        assert_eq!(step.rewards, vec![1.0, 1.0]);
+        if t == 0 {
+            assert_eq!(starts, vec![false, false]);
+            assert!(step.truncated.is_empty() && step.episodes.is_empty());
+        } else {
+            assert_eq!(starts, vec![true, true], "both episodes ended");
+            assert_eq!(
+                step.truncated,
+                vec![1],
+                "env 1 was truncated, env 0 terminated"
+            );
+            assert_eq!(step.finals.len(), spec.len());
+            assert_eq!(
+                step.finals[0],
+                ScriptedEnv::frame_at(1, 2, 0),
+                "env 1's final frame, not the next episode's first"
+            );
+            let ended: Vec<usize> = step.episodes.iter().map(|(i, _)| *i).collect();
+            assert_eq!(ended, vec![0, 1]);
+            assert!(step.episodes.iter().all(|(_, e)| e.length == 2));
+        }
+        state = step.act.state;
+    }
+    assert_eq!(
+        seen[0].0,
+        vec![true, true],
+        "the first frames start episodes"
+    );
+    assert_eq!(seen[1].0, vec![false, false]);
+}
