@@ -368,97 +368,116 @@ pub fn main(game: Game) -> ExitCode {
 /// Whatever the command fails with, as a message.
 pub fn run(game: Game, cli: Cli) -> Result<()> {
     match cli.command {
-        None => {
-            let exp = cli.run.experiment(game)?;
-            if cli.run.summary {
-                return summary(&exp);
-            }
-            let dir = cli
-                .run
-                .run_dir
-                .clone()
-                .unwrap_or_else(|| default_run_dir(&exp));
-            let options = cli.run.options()?;
-            if cli.run.resume {
-                let saved = Experiment::load(&dir)?;
-                same_game(&saved, game, &format!("{} holds", dir.display()))?;
-                let exp = cli.run.resumed(&saved)?;
-                println!("resuming {} with its saved settings", saved.run_name());
-                return train_and_test(&exp, &dir, true, options);
-            }
-            train_and_test(&exp, &dir, false, options)
-        }
+        None => train_one(game, &cli.run),
         Some(Command::Eval {
             run_dir,
             eval_episodes,
             device,
-        }) => {
-            let mut exp = Experiment::load(&run_dir)?;
-            if let Some(n) = eval_episodes {
-                exp.eval_episodes = n;
-            }
-            if let Some(d) = device {
-                exp.device = d;
-            }
-            test(&exp, &run_dir)
-        }
+        }) => eval(&run_dir, eval_episodes, device),
         Some(Command::Seeds {
             seeds,
             parallel,
             run,
-        }) => {
-            let base = run.experiment(game)?;
-            let root = run.run_dir.clone().unwrap_or_else(|| {
-                PathBuf::from("runs").join(format!("{}-seeds", base.run_name()))
-            });
-            let seed_list: Vec<u64> = (0..seeds).map(|k| base.train.seed + k).collect();
-            let (runs, notes) = grid(&base, &[base.patches], &[base.glimpse], &seed_list, &root);
-            if let Some(note) = notes.first() {
-                return Err(note.clone().into());
-            }
-            run_and_report(&runs, parallel, run.resume, run.options()?, &root)
-        }
+        }) => seeds_of(game, seeds, parallel, &run),
         Some(Command::Sweep {
             patch_counts,
             sizes,
             seeds,
             slurm,
             run,
-        }) => {
-            let base = run.experiment(game)?;
-            let root = run
-                .run_dir
-                .clone()
-                .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}-sweep", game.name())));
-            let seed_list: Vec<u64> = (0..seeds).map(|k| base.train.seed + k).collect();
-            let (runs, notes) = grid(&base, &patch_counts, &sizes, &seed_list, &root);
-            for note in &notes {
-                println!("{note}");
-            }
-            if runs.is_empty() {
-                return Err("no glimpse of the grid fits the frame".into());
-            }
-            if let Some(path) = slurm {
-                let repo = std::env::current_dir()?;
-                write_experiment_files(&runs, &root)?;
-                let script = slurm_script(&runs, game.name(), &repo, &root);
-                std::fs::write(&path, script)
-                    .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-                println!(
-                    "wrote {} ({} array tasks); build with `cargo build --release --example {}`, submit with `sbatch {}`, then report with `cargo run --release --example {} -- report {}`",
-                    path.display(),
-                    runs.len(),
-                    game.name(),
-                    path.display(),
-                    game.name(),
-                    root.display()
-                );
-                return Ok(());
-            }
-            run_and_report(&runs, false, run.resume, run.options()?, &root)
-        }
+        }) => sweep(game, &patch_counts, &sizes, seeds, slurm.as_deref(), &run),
         Some(Command::Report { dirs, out }) => report(&expand(&dirs), &out),
     }
+}
+
+/// Train and test one run (or print its summary, or resume it).
+fn train_one(game: Game, args: &RunArgs) -> Result<()> {
+    let exp = args.experiment(game)?;
+    if args.summary {
+        return summary(&exp);
+    }
+    let dir = args
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| default_run_dir(&exp));
+    let options = args.options()?;
+    if args.resume {
+        let saved = Experiment::load(&dir)?;
+        same_game(&saved, game, &format!("{} holds", dir.display()))?;
+        let exp = args.resumed(&saved)?;
+        println!("resuming {} with its saved settings", saved.run_name());
+        return train_and_test(&exp, &dir, true, options);
+    }
+    train_and_test(&exp, &dir, false, options)
+}
+
+/// Test a trained run's best checkpoint again, with other episodes or device if given.
+fn eval(run_dir: &Path, eval_episodes: Option<usize>, device: Option<DeviceChoice>) -> Result<()> {
+    let mut exp = Experiment::load(run_dir)?;
+    if let Some(n) = eval_episodes {
+        exp.eval_episodes = n;
+    }
+    if let Some(d) = device {
+        exp.device = d;
+    }
+    test(&exp, run_dir)
+}
+
+/// Train and test `seeds` seeds from the run's own, then report over them.
+fn seeds_of(game: Game, seeds: u64, parallel: bool, run: &RunArgs) -> Result<()> {
+    let base = run.experiment(game)?;
+    let root = run
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}-seeds", base.run_name())));
+    let seed_list: Vec<u64> = (0..seeds).map(|k| base.train.seed + k).collect();
+    let (runs, notes) = grid(&base, &[base.patches], &[base.glimpse], &seed_list, &root);
+    if let Some(note) = notes.first() {
+        return Err(note.clone().into());
+    }
+    run_and_report(&runs, parallel, run.resume, run.options()?, &root)
+}
+
+/// Train and test a grid of glimpses (or write it as a Slurm job array), then report.
+fn sweep(
+    game: Game,
+    patch_counts: &[usize],
+    sizes: &[usize],
+    seeds: u64,
+    slurm: Option<&Path>,
+    run: &RunArgs,
+) -> Result<()> {
+    let base = run.experiment(game)?;
+    let root = run
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}-sweep", game.name())));
+    let seed_list: Vec<u64> = (0..seeds).map(|k| base.train.seed + k).collect();
+    let (runs, notes) = grid(&base, patch_counts, sizes, &seed_list, &root);
+    for note in &notes {
+        println!("{note}");
+    }
+    if runs.is_empty() {
+        return Err("no glimpse of the grid fits the frame".into());
+    }
+    if let Some(path) = slurm {
+        let repo = std::env::current_dir()?;
+        write_experiment_files(&runs, &root)?;
+        let script = slurm_script(&runs, game.name(), &repo, &root);
+        std::fs::write(path, script)
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        println!(
+            "wrote {} ({} array tasks); build with `cargo build --release --example {}`, submit with `sbatch {}`, then report with `cargo run --release --example {} -- report {}`",
+            path.display(),
+            runs.len(),
+            game.name(),
+            path.display(),
+            game.name(),
+            root.display()
+        );
+        return Ok(());
+    }
+    run_and_report(&runs, false, run.resume, run.options()?, &root)
 }
 
 fn summary(exp: &Experiment) -> Result<()> {

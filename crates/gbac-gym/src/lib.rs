@@ -52,6 +52,7 @@ mod provision;
 mod python;
 mod remote;
 mod vec_env;
+mod wire;
 mod worker;
 
 pub use backend::Backend;

@@ -4,7 +4,8 @@ use std::sync::{Arc, Mutex, MutexGuard};
 
 use gbac_envs::{Action, ActionSpace, Env, EnvError, FrameShape, Info, Reset, Step};
 
-use crate::worker::{GameSpec, Worker};
+use crate::wire::GameSpec;
+use crate::worker::Worker;
 
 /// The part of a game that runs in a Python worker, as an [`Env`]: for Atari the raw
 /// emulator with whole-game episode statistics, no-op resets and max-and-skip; for

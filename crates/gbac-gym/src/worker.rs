@@ -1,8 +1,5 @@
-//! One Python worker process and the Rust half of its protocol (the Python half is
-//! `python/gbac_worker.py`).
-//!
-//! Request: `u32 length | u8 opcode | body`; reply: `u32 length | u8 status | body`, all
-//! little-endian. Every read has a deadline; a worker that raised, died or stopped
+//! One Python worker process (the Python half is `python/gbac_worker.py`); the bytes it
+//! exchanges are [`crate::wire`]'s. Every read has a deadline; a worker that raised, died or stopped
 //! answering becomes an [`EnvError::Backend`] with its label and last stderr lines.
 
 use std::collections::VecDeque;
@@ -11,99 +8,21 @@ use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use gbac_envs::{Action, ActionSpace, EnvError, EpisodeStats, FrameShape};
+use gbac_envs::{Action, EnvError};
 use serde::Deserialize;
 
 use crate::python::{Python, last_lines};
+use crate::wire::{
+    GameSpec, OP_CLOSE, OP_HELLO, OP_LOAD, OP_MAKE, OP_RESET, OP_SAVE, OP_STEP, PROTOCOL,
+    RESET_RECORD, STATUS_OK, STEP_RECORD, SlotShape, StepRecord, copy_frame, encode_steps,
+};
 
-const PROTOCOL: u32 = 3;
-const OP_HELLO: u8 = 0;
-const OP_MAKE: u8 = 1;
-const OP_RESET: u8 = 2;
-const OP_STEP: u8 = 3;
-const OP_CLOSE: u8 = 4;
-const OP_SAVE: u8 = 5;
-const OP_LOAD: u8 = 6;
-const STATUS_OK: u8 = 0;
-
-/// Bytes of a step record before its frame: `<dBBiBdQ`.
-const STEP_RECORD: usize = 31;
-/// Bytes of a reset record before its frame: `<i`.
-const RESET_RECORD: usize = 4;
 /// Pipe buffers asked of the kernel: a few full-frame RGB replies fit without a wake-up.
 const PIPE_SIZE: usize = 1 << 20;
 /// Stderr lines kept for error reports.
 const STDERR_LINES: usize = 40;
 /// Starting Python and importing the emulators can take a while on a cold machine.
 pub(crate) const STARTUP_TIMEOUT: Duration = Duration::from_secs(120);
-
-/// How a worker lays out its frames.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub(crate) enum Layout {
-    /// `[H, W, C]`, as gymnasium's image observations.
-    Hwc,
-    /// `[C, H, W]`, as envpool's Atari observations and gbac's frames.
-    Chw,
-}
-
-/// What a worker says of a game it made.
-#[derive(Debug, Clone, Deserialize)]
-pub(crate) struct GameSpec {
-    pub slot: u32,
-    pub layout: Layout,
-    pub shape: Vec<usize>,
-    pub action: ActionJson,
-    pub meanings: Vec<String>,
-    /// Whether the game's state can be saved (gymnasium's Atari games).
-    #[serde(default)]
-    pub savable: bool,
-}
-
-#[derive(Debug, Clone, Deserialize)]
-#[serde(untagged)]
-pub(crate) enum ActionJson {
-    Discrete { discrete: usize },
-    Box { low: Vec<f32>, high: Vec<f32> },
-}
-
-impl GameSpec {
-    /// The frame shape as gbac's `[C, H, W]`.
-    pub fn observation_spec(&self) -> Result<FrameShape, EnvError> {
-        let dims = match (self.layout, self.shape.as_slice()) {
-            (Layout::Hwc, &[h, w, c]) => (c, h, w),
-            (Layout::Hwc, &[h, w]) => (1, h, w),
-            (Layout::Chw, &[c, h, w]) => (c, h, w),
-            _ => {
-                return Err(EnvError::Backend(format!(
-                    "the worker's game has observations of shape {:?}; gbac needs images",
-                    self.shape
-                )));
-            }
-        };
-        Ok(FrameShape::new(dims.0, dims.1, dims.2))
-    }
-
-    /// The action space.
-    pub fn action_space(&self) -> Result<ActionSpace, EnvError> {
-        match &self.action {
-            ActionJson::Discrete { discrete } => Ok(ActionSpace::Discrete(*discrete)),
-            ActionJson::Box { low, high } => {
-                Ok(ActionSpace::continuous(low.clone(), high.clone())?)
-            }
-        }
-    }
-}
-
-/// A step's result besides its frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct StepRecord {
-    pub reward: f32,
-    pub terminated: bool,
-    pub truncated: bool,
-    pub lives: Option<u32>,
-    pub episode: Option<EpisodeStats>,
-}
 
 /// An action as sent, to check that the env above consumes the step that was run for it.
 #[derive(Debug, Clone, PartialEq)]
@@ -137,13 +56,6 @@ pub(crate) struct Pending {
     pub action: SentAction,
     pub record: StepRecord,
     pub frame: Vec<u8>,
-}
-
-/// What the reads of one reply need to know of each slot.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct SlotShape {
-    pub spec: FrameShape,
-    pub layout: Layout,
 }
 
 /// A running worker process.
@@ -342,20 +254,7 @@ impl Worker {
 
     /// Sends one step for each `(slot, action)` (pipelined: read with [`Worker::step_reply`]).
     pub fn send_steps(&mut self, items: &[(u32, Action<'_>)]) -> Result<(), EnvError> {
-        let sent = self.send(OP_STEP, |buf| {
-            buf.extend_from_slice(&(items.len() as u32).to_le_bytes());
-            for (slot, action) in items {
-                buf.extend_from_slice(&slot.to_le_bytes());
-                match action {
-                    Action::Discrete(a) => buf.extend_from_slice(&(*a as i32).to_le_bytes()),
-                    Action::Continuous(v) => {
-                        for x in *v {
-                            buf.extend_from_slice(&x.to_le_bytes());
-                        }
-                    }
-                }
-            }
-        });
+        let sent = self.send(OP_STEP, |buf| encode_steps(buf, items));
         // A worker that died before the request was written fails here, not in the reply:
         // the error names the env it was about to step either way.
         sent.map_err(|e| match items.first() {
@@ -470,20 +369,7 @@ impl Worker {
                 self.reply.len()
             )));
         }
-        let r = &self.reply[..STEP_RECORD];
-        let f64_at = |i: usize| f64::from_le_bytes(r[i..i + 8].try_into().expect("8 bytes"));
-        let lives = i32::from_le_bytes(r[10..14].try_into().expect("4 bytes"));
-        let length = u64::from_le_bytes(r[23..31].try_into().expect("8 bytes"));
-        Ok(StepRecord {
-            reward: f64_at(0) as f32,
-            terminated: r[8] != 0,
-            truncated: r[9] != 0,
-            lives: u32::try_from(lives).ok(),
-            episode: (r[14] != 0).then(|| EpisodeStats {
-                episode_return: f64_at(15),
-                length,
-            }),
-        })
+        Ok(StepRecord::decode(&self.reply[..STEP_RECORD]))
     }
 
     /// Writes one request.
@@ -633,29 +519,4 @@ fn read_exact(pipe: &mut ChildStdout, buf: &mut [u8], deadline: Instant) -> Resu
         }
     }
     Ok(())
-}
-
-/// Copies a frame from the worker's layout into gbac's `[C, H, W]`.
-fn copy_frame(shape: SlotShape, src: &[u8], dst: &mut [u8]) {
-    let spec = shape.spec;
-    match (shape.layout, spec.channels) {
-        (Layout::Chw, _) | (_, 1) => dst.copy_from_slice(src),
-        (Layout::Hwc, 3) => {
-            let (r, gb) = dst.split_at_mut(spec.plane_len());
-            let (g, b) = gb.split_at_mut(spec.plane_len());
-            for (((px, r), g), b) in src.chunks_exact(3).zip(r).zip(g).zip(b) {
-                *r = px[0];
-                *g = px[1];
-                *b = px[2];
-            }
-        }
-        (Layout::Hwc, c) => {
-            let plane = spec.plane_len();
-            for (p, px) in src.chunks_exact(c).enumerate() {
-                for (ch, &v) in px.iter().enumerate() {
-                    dst[ch * plane + p] = v;
-                }
-            }
-        }
-    }
 }

@@ -1,0 +1,222 @@
+//! The worker protocol's wire format, the Rust half (the Python half is
+//! `python/gbac_worker.py`): opcodes, the records a worker replies with, and their
+//! encodings.
+//!
+//! Request: `u32 length | u8 opcode | body`; reply: `u32 length | u8 status | body`, all
+//! little-endian.
+
+use gbac_envs::{Action, ActionSpace, EnvError, EpisodeStats, FrameShape};
+use serde::Deserialize;
+
+pub(crate) const PROTOCOL: u32 = 3;
+pub(crate) const OP_HELLO: u8 = 0;
+pub(crate) const OP_MAKE: u8 = 1;
+pub(crate) const OP_RESET: u8 = 2;
+pub(crate) const OP_STEP: u8 = 3;
+pub(crate) const OP_CLOSE: u8 = 4;
+pub(crate) const OP_SAVE: u8 = 5;
+pub(crate) const OP_LOAD: u8 = 6;
+pub(crate) const STATUS_OK: u8 = 0;
+
+/// Bytes of a step record before its frame: `<dBBiBdQ`.
+pub(crate) const STEP_RECORD: usize = 31;
+/// Bytes of a reset record before its frame: `<i`.
+pub(crate) const RESET_RECORD: usize = 4;
+
+/// How a worker lays out its frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub(crate) enum Layout {
+    /// `[H, W, C]`, as gymnasium's image observations.
+    Hwc,
+    /// `[C, H, W]`, as envpool's Atari observations and gbac's frames.
+    Chw,
+}
+
+/// What a worker says of a game it made.
+#[derive(Debug, Clone, Deserialize)]
+pub(crate) struct GameSpec {
+    pub slot: u32,
+    pub layout: Layout,
+    pub shape: Vec<usize>,
+    pub action: ActionJson,
+    pub meanings: Vec<String>,
+    /// Whether the game's state can be saved (gymnasium's Atari games).
+    #[serde(default)]
+    pub savable: bool,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+pub(crate) enum ActionJson {
+    Discrete { discrete: usize },
+    Box { low: Vec<f32>, high: Vec<f32> },
+}
+
+impl GameSpec {
+    /// The frame shape as gbac's `[C, H, W]`.
+    pub fn observation_spec(&self) -> Result<FrameShape, EnvError> {
+        let dims = match (self.layout, self.shape.as_slice()) {
+            (Layout::Hwc, &[h, w, c]) => (c, h, w),
+            (Layout::Hwc, &[h, w]) => (1, h, w),
+            (Layout::Chw, &[c, h, w]) => (c, h, w),
+            _ => {
+                return Err(EnvError::Backend(format!(
+                    "the worker's game has observations of shape {:?}; gbac needs images",
+                    self.shape
+                )));
+            }
+        };
+        Ok(FrameShape::new(dims.0, dims.1, dims.2))
+    }
+
+    /// The action space.
+    pub fn action_space(&self) -> Result<ActionSpace, EnvError> {
+        match &self.action {
+            ActionJson::Discrete { discrete } => Ok(ActionSpace::Discrete(*discrete)),
+            ActionJson::Box { low, high } => {
+                Ok(ActionSpace::continuous(low.clone(), high.clone())?)
+            }
+        }
+    }
+}
+
+/// A step's result besides its frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct StepRecord {
+    pub reward: f32,
+    pub terminated: bool,
+    pub truncated: bool,
+    pub lives: Option<u32>,
+    pub episode: Option<EpisodeStats>,
+}
+
+impl StepRecord {
+    /// A step record's first [`STEP_RECORD`] bytes (`<dBBiBdQ`: reward, terminated,
+    /// truncated, lives, episode flag, episode return, episode length).
+    pub fn decode(r: &[u8]) -> Self {
+        let f64_at = |i: usize| f64::from_le_bytes(r[i..i + 8].try_into().expect("8 bytes"));
+        let lives = i32::from_le_bytes(r[10..14].try_into().expect("4 bytes"));
+        let length = u64::from_le_bytes(r[23..31].try_into().expect("8 bytes"));
+        Self {
+            reward: f64_at(0) as f32,
+            terminated: r[8] != 0,
+            truncated: r[9] != 0,
+            lives: u32::try_from(lives).ok(),
+            episode: (r[14] != 0).then(|| EpisodeStats {
+                episode_return: f64_at(15),
+                length,
+            }),
+        }
+    }
+}
+
+/// The body of a step request: the number of steps, then per step its slot and action
+/// (`i32` index, or `f32` components).
+pub(crate) fn encode_steps(buf: &mut Vec<u8>, items: &[(u32, Action<'_>)]) {
+    buf.extend_from_slice(&(items.len() as u32).to_le_bytes());
+    for (slot, action) in items {
+        buf.extend_from_slice(&slot.to_le_bytes());
+        match action {
+            Action::Discrete(a) => buf.extend_from_slice(&(*a as i32).to_le_bytes()),
+            Action::Continuous(v) => {
+                for x in *v {
+                    buf.extend_from_slice(&x.to_le_bytes());
+                }
+            }
+        }
+    }
+}
+
+/// What the reads of one reply need to know of each slot.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SlotShape {
+    pub spec: FrameShape,
+    pub layout: Layout,
+}
+
+/// Copies a frame from the worker's layout into gbac's `[C, H, W]`.
+pub(crate) fn copy_frame(shape: SlotShape, src: &[u8], dst: &mut [u8]) {
+    let spec = shape.spec;
+    match (shape.layout, spec.channels) {
+        (Layout::Chw, _) | (_, 1) => dst.copy_from_slice(src),
+        (Layout::Hwc, 3) => {
+            let (r, gb) = dst.split_at_mut(spec.plane_len());
+            let (g, b) = gb.split_at_mut(spec.plane_len());
+            for (((px, r), g), b) in src.chunks_exact(3).zip(r).zip(g).zip(b) {
+                *r = px[0];
+                *g = px[1];
+                *b = px[2];
+            }
+        }
+        (Layout::Hwc, c) => {
+            let plane = spec.plane_len();
+            for (p, px) in src.chunks_exact(c).enumerate() {
+                for (ch, &v) in px.iter().enumerate() {
+                    dst[ch * plane + p] = v;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_step_record_decodes_field_by_field() {
+        let mut r = Vec::new();
+        r.extend_from_slice(&1.5f64.to_le_bytes());
+        r.extend_from_slice(&[1, 0]);
+        r.extend_from_slice(&(-1i32).to_le_bytes());
+        r.push(1);
+        r.extend_from_slice(&(-21.0f64).to_le_bytes());
+        r.extend_from_slice(&3_300u64.to_le_bytes());
+        assert_eq!(r.len(), STEP_RECORD);
+        let record = StepRecord::decode(&r);
+        assert_eq!(
+            record,
+            StepRecord {
+                reward: 1.5,
+                terminated: true,
+                truncated: false,
+                lives: None,
+                episode: Some(EpisodeStats {
+                    episode_return: -21.0,
+                    length: 3_300
+                }),
+            }
+        );
+    }
+
+    #[test]
+    fn steps_encode_slot_then_action() {
+        let mut buf = Vec::new();
+        encode_steps(
+            &mut buf,
+            &[
+                (2, Action::Discrete(5)),
+                (7, Action::Continuous(&[0.5, -1.0])),
+            ],
+        );
+        let mut want = 2u32.to_le_bytes().to_vec();
+        want.extend_from_slice(&2u32.to_le_bytes());
+        want.extend_from_slice(&5i32.to_le_bytes());
+        want.extend_from_slice(&7u32.to_le_bytes());
+        want.extend_from_slice(&0.5f32.to_le_bytes());
+        want.extend_from_slice(&(-1.0f32).to_le_bytes());
+        assert_eq!(buf, want);
+    }
+
+    #[test]
+    fn hwc_frames_become_chw() {
+        let shape = SlotShape {
+            spec: FrameShape::new(3, 1, 2),
+            layout: Layout::Hwc,
+        };
+        let mut dst = [0u8; 6];
+        copy_frame(shape, &[1, 2, 3, 4, 5, 6], &mut dst);
+        assert_eq!(dst, [1, 4, 2, 5, 3, 6]);
+    }
+}
