@@ -32,6 +32,19 @@ fn envs(n: usize) -> ThreadedVecEnv<EpisodeStatistics<Catch>> {
     ThreadedVecEnv::new(envs).unwrap()
 }
 
+/// A PPO+LSTM of one small conv on gray `[height, width]` frames, `actions` discrete actions.
+fn tiny_ppo_lstm([height, width]: [usize; 2], actions: usize, device: &Device) -> PpoLstm {
+    PpoLstmConfig::new(
+        gbac_networks::FrameShape::new(1, height, width),
+        ActionSpec::Discrete(actions),
+    )
+    .with_layers(Some(vec![ConvLayer::square(8, 4, 2)]))
+    .with_hidden(16)
+    .with_lstm_hidden(8)
+    .init(device)
+    .unwrap()
+}
+
 fn small_ppo_lstm(device: &Device) -> PpoLstm {
     PpoLstmConfig::new(
         gbac_networks::FrameShape::new(1, 40, 32),
@@ -335,15 +348,7 @@ fn mismatched_envs_are_refused() {
         .to_string();
     assert!(err.contains("multiple of num_minibatches"), "{err}");
     // Frames of the same size but another shape (32x40 against the envs' 40x32).
-    let transposed = PpoLstmConfig::new(
-        gbac_networks::FrameShape::new(1, 32, 40),
-        ActionSpec::Discrete(3),
-    )
-    .with_layers(Some(vec![ConvLayer::square(8, 4, 2)]))
-    .with_hidden(16)
-    .with_lstm_hidden(8)
-    .init(&device)
-    .unwrap();
+    let transposed = tiny_ppo_lstm([32, 40], 3, &device);
     let err = Trainer::new(transposed, envs(8), config(10_000))
         .err()
         .unwrap()
@@ -489,15 +494,7 @@ fn a_nan_stops_the_run_and_keeps_the_last_good_checkpoint() {
         .map(|_| ScriptedEnv::new(spec, 10_000).with_rewards(rewards.clone()))
         .collect();
     let envs = ThreadedVecEnv::new(envs).unwrap();
-    let model = PpoLstmConfig::new(
-        gbac_networks::FrameShape::new(1, 24, 24),
-        ActionSpec::Discrete(4),
-    )
-    .with_layers(Some(vec![ConvLayer::square(8, 4, 2)]))
-    .with_hidden(16)
-    .with_lstm_hidden(8)
-    .init(&device)
-    .unwrap();
+    let model = tiny_ppo_lstm([24, 24], 4, &device);
     let config = TrainConfig {
         num_envs: 2,
         num_steps: 32,
@@ -551,15 +548,7 @@ fn act_and_step_marks_starts_and_keeps_truncated_final_frames() {
     ];
     let mut envs = ThreadedVecEnv::new(envs).unwrap();
     envs.reset(0).unwrap();
-    let model = PpoLstmConfig::new(
-        gbac_networks::FrameShape::new(1, 24, 24),
-        ActionSpec::Discrete(4),
-    )
-    .with_layers(Some(vec![ConvLayer::square(8, 4, 2)]))
-    .with_hidden(16)
-    .with_lstm_hidden(8)
-    .init(&device)
-    .unwrap();
+    let model = tiny_ppo_lstm([24, 24], 4, &device);
     let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(0);
     let mut observer = Observer::raw();
     let mut starts = vec![true; 2];
