@@ -502,7 +502,15 @@ fn train_and_test(exp: &Experiment, dir: &Path, resume: bool, options: RunOption
             _ => e,
         }
     })?;
-    println!("\n{summary:?}");
+    println!("\n{summary}");
+    if !summary.interrupted {
+        println!(
+            "checkpoints, metrics.jsonl and episodes.jsonl are in {}; train it longer with \
+             --run-dir {} --resume --total-steps N",
+            dir.display(),
+            dir.display()
+        );
+    }
     if summary.interrupted {
         let why = super::stopped_by_signal().map_or("interrupted".to_string(), |sig| {
             format!("stopped by {}", super::signal_name(sig))

@@ -20,7 +20,7 @@
 //! let model = PpoLstmConfig::new(gbac_networks::FrameShape::new(1, 210, 160), ActionSpec::Discrete(3)).init(&device).unwrap();
 //! let mut trainer = Trainer::new(model, envs, TrainConfig::atari()).unwrap().with_run_dir("runs/catch").unwrap();
 //! let summary = trainer.train().unwrap();
-//! println!("{summary:?}");
+//! println!("{summary}");
 //! ```
 #![warn(missing_docs)]
 

@@ -125,6 +125,72 @@ pub struct TrainSummary {
     pub best_avg_return: Option<f64>,
     /// Whether a stop request ended it early.
     pub interrupted: bool,
+    /// Seconds of training in total (earlier runs of a resumed run included).
+    pub elapsed_s: f64,
+}
+
+impl std::fmt::Display for TrainSummary {
+    /// One human line: what was trained, in how long, and how it ended.
+    ///
+    /// ```
+    /// let summary = gbac_ppo::TrainSummary {
+    ///     updates: 977,
+    ///     global_step: 1_000_448,
+    ///     episodes: 1_075,
+    ///     avg_return_last_100: Some(-20.2),
+    ///     best_avg_return: Some(-19.99),
+    ///     interrupted: false,
+    ///     elapsed_s: 2_596.4,
+    /// };
+    /// assert_eq!(
+    ///     summary.to_string(),
+    ///     "trained 1,000,448 steps (977 updates, 1,075 episodes) in 43m 16s, 385 steps/s; \
+    ///      last 100 episodes -20.20, best -19.99"
+    /// );
+    /// ```
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let avg = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+        write!(
+            f,
+            "{} {} steps ({} updates, {} episodes) in {}, {:.0} steps/s; last 100 episodes {}, \
+             best {}",
+            if self.interrupted {
+                "stopped after"
+            } else {
+                "trained"
+            },
+            thousands(self.global_step),
+            thousands(self.updates),
+            thousands(self.episodes),
+            duration(self.elapsed_s),
+            self.global_step as f64 / self.elapsed_s.max(1e-9),
+            avg(self.avg_return_last_100),
+            avg(self.best_avg_return),
+        )
+    }
+}
+
+/// `1234567` as `1,234,567`.
+fn thousands(n: u64) -> String {
+    let digits = n.to_string();
+    let mut out = String::new();
+    for (i, ch) in digits.chars().enumerate() {
+        if i > 0 && (digits.len() - i).is_multiple_of(3) {
+            out.push(',');
+        }
+        out.push(ch);
+    }
+    out
+}
+
+/// Seconds as `2h 05m`, `43m 16s` or `9s`.
+fn duration(secs: f64) -> String {
+    let s = secs.max(0.0).round() as u64;
+    match (s / 3600, s % 3600 / 60, s % 60) {
+        (0, 0, s) => format!("{s}s"),
+        (0, m, s) => format!("{m}m {s:02}s"),
+        (h, m, _) => format!("{h}h {m:02}m"),
+    }
 }
 
 /// The files of a run directory.
@@ -538,7 +604,8 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             if let Some(bar) = &bar {
                 bar.set_position(self.global_step);
                 bar.set_message(format!(
-                    "update {} | avg100 {}",
+                    "{:.0} steps/s | update {} | avg100 {}",
+                    metrics.sps,
                     self.update,
                     metrics
                         .avg_return_last_100
@@ -549,12 +616,17 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                 && (last_line.elapsed().as_secs_f64() >= 5.0 || self.update == target)
             {
                 last_line = Instant::now();
+                let total = self.config.steps_to_train();
+                let rate = (self.global_step - steps_at_start) as f64
+                    / start.elapsed().as_secs_f64().max(1e-9);
                 println!(
-                    "update {}/{} | steps {} | {:.0} steps/s | avg100 {}",
+                    "update {}/{} | steps {} ({:.0}%) | {:.0} steps/s | ETA {} | avg100 {}",
                     self.update,
                     self.config.num_updates(),
                     self.global_step,
+                    100.0 * self.global_step as f64 / total.max(1) as f64,
                     metrics.sps,
+                    duration(total.saturating_sub(self.global_step) as f64 / rate.max(1e-9)),
                     metrics
                         .avg_return_last_100
                         .map_or("-".into(), |v| format!("{v:.2}"))
@@ -588,6 +660,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             avg_return_last_100: self.avg_return_last_100(),
             best_avg_return: self.best_avg,
             interrupted,
+            elapsed_s: self.elapsed_before,
         })
     }
 
@@ -603,7 +676,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             );
             bar.set_style(
                 ProgressStyle::with_template(
-                    "{bar:30} {pos}/{len} steps | {per_sec} | ETA {eta} | {msg}",
+                    "{bar:30} {percent}% {human_pos}/{human_len} steps | ETA {eta} | {msg}",
                 )
                 .expect("valid template"),
             );
@@ -913,5 +986,16 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         r.returns = ret;
         r.finish(&self.starts);
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn durations_read_as_hours_minutes_seconds() {
+        assert_eq!(super::duration(9.4), "9s");
+        assert_eq!(super::duration(2_596.4), "43m 16s");
+        assert_eq!(super::duration(12_304.0), "3h 25m");
+        assert_eq!(super::thousands(2_000_896), "2,000,896");
     }
 }
