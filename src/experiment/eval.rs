@@ -9,7 +9,7 @@ use super::{Experiment, ModelTask, Result};
 use gbac_envs::VecEnv;
 use gbac_envs::wrappers::{ObservationNormalizer, RunningMeanStd};
 use gbac_networks::{Act, ActMode, Agent};
-use gbac_ppo::{Checkpoint, Observer, RunDir, act_and_step, load_model_bytes};
+use gbac_ppo::{Checkpoint, EnvStep, Observer, RunDir, act_and_step, load_model_bytes};
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 
@@ -156,9 +156,10 @@ pub(crate) fn play_episodes<A: Agent, V: VecEnv>(
     // Normalised with the run's statistics, frozen.
     let mut observer = Observer::new(norm);
     observer.observe(envs.observations(), n, false);
+    let mut step = EnvStep::default();
     while returns.len() < episodes {
         let episodes_done = returns.len();
-        let step = act_and_step(
+        let act = act_and_step(
             model,
             envs,
             &mut observer,
@@ -174,6 +175,7 @@ pub(crate) fn play_episodes<A: Agent, V: VecEnv>(
                     episodes_done,
                 })
             },
+            &mut step,
         )?;
         for (i, e) in &step.episodes {
             if returns.len() < episodes {
@@ -181,7 +183,7 @@ pub(crate) fn play_episodes<A: Agent, V: VecEnv>(
             }
             on(TestEvent::Finished { env: *i });
         }
-        state = step.act.state;
+        state = act.state;
     }
     Ok(returns)
 }

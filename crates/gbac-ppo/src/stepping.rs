@@ -95,10 +95,11 @@ pub struct Acted<'a> {
     pub act: &'a Act,
 }
 
-/// One step's outcome, owned (the envs' buffers move on with the next step).
+/// One step's outcome besides the model's [`Act`], copied out of the envs' buffers (which
+/// move on with the next step) into buffers the caller keeps from step to step, so that
+/// stepping allocates nothing once they have grown.
+#[derive(Debug, Clone, Default)]
 pub struct EnvStep {
-    /// What the model chose; its `state` is the recurrent state after this step.
-    pub act: Act,
     /// Rewards, one per env.
     pub rewards: Vec<f32>,
     /// Envs truncated (not terminated) at this step, whose return bootstraps from the
@@ -117,7 +118,9 @@ pub struct EnvStep {
 /// Observe, act, step, mark starts: `model` acts on the envs' current frames (as `observer`
 /// reads them) by `mode`; `on_act` sees what it chose before the envs step; the envs step
 /// with its actions; `starts` marks the envs whose next frame starts an episode; `observer`
-/// takes in the new frames (`learn_norm`: counting them in its statistics).
+/// takes in the new frames (`learn_norm`: counting them in its statistics). The step's
+/// outcome is written into `out`; the model's choice (with the recurrent state after this
+/// step) is returned.
 ///
 /// # Errors
 /// The model's and the envs' errors.
@@ -132,7 +135,8 @@ pub fn act_and_step<A: Agent, V: VecEnv + ?Sized, R: Rng + ?Sized>(
     mode: ActMode,
     rng: &mut R,
     on_act: impl FnOnce(Acted<'_>),
-) -> Result<EnvStep, PpoError> {
+    out: &mut EnvStep,
+) -> Result<Act, PpoError> {
     let n = starts.len();
     let t0 = Instant::now();
     let raw = envs.observations();
@@ -147,34 +151,30 @@ pub fn act_and_step<A: Agent, V: VecEnv + ?Sized, R: Rng + ?Sized>(
     let inference_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let step = envs.step(&act.actions)?;
-    let rewards = step.rewards.to_vec();
-    let truncated: Vec<usize> = (0..n)
-        .filter(|&i| step.truncated[i] && !step.terminated[i])
-        .collect();
-    let mut finals = Vec::new();
-    for &i in &truncated {
-        finals.extend_from_slice(
+    out.rewards.clear();
+    out.rewards.extend_from_slice(step.rewards);
+    out.truncated.clear();
+    out.truncated
+        .extend((0..n).filter(|&i| step.truncated[i] && !step.terminated[i]));
+    out.finals.clear();
+    for &i in &out.truncated {
+        out.finals.extend_from_slice(
             step.final_observation(i)
                 .expect("a truncated env keeps its final frame"),
         );
     }
-    let episodes = step
-        .infos
-        .iter()
-        .enumerate()
-        .filter_map(|(i, info)| info.episode.map(|e| (i, e)))
-        .collect();
+    out.episodes.clear();
+    out.episodes.extend(
+        step.infos
+            .iter()
+            .enumerate()
+            .filter_map(|(i, info)| info.episode.map(|e| (i, e))),
+    );
     for (i, start) in starts.iter_mut().enumerate() {
         *start = step.done(i);
     }
     observer.observe(envs.observations(), n, learn_norm);
-    Ok(EnvStep {
-        act,
-        rewards,
-        truncated,
-        finals,
-        episodes,
-        inference_s,
-        env_s: t1.elapsed().as_secs_f64(),
-    })
+    out.inference_s = inference_s;
+    out.env_s = t1.elapsed().as_secs_f64();
+    Ok(act)
 }

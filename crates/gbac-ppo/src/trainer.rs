@@ -11,6 +11,7 @@ use std::time::Instant;
 use gbac_envs::VecEnv;
 use gbac_envs::wrappers::ObservationNormalizer;
 use gbac_networks::lstm::LstmState;
+use gbac_networks::summary::thousands;
 use gbac_networks::{ActMode, Agent, RecurrentState};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
@@ -159,28 +160,15 @@ impl std::fmt::Display for TrainSummary {
             } else {
                 "trained"
             },
-            thousands(self.global_step),
-            thousands(self.updates),
-            thousands(self.episodes),
+            thousands(self.global_step as usize),
+            thousands(self.updates as usize),
+            thousands(self.episodes as usize),
             duration(self.elapsed_s),
             self.global_step as f64 / self.elapsed_s.max(1e-9),
             avg(self.avg_return_last_100),
             avg(self.best_avg_return),
         )
     }
-}
-
-/// `1234567` as `1,234,567`.
-fn thousands(n: u64) -> String {
-    let digits = n.to_string();
-    let mut out = String::new();
-    for (i, ch) in digits.chars().enumerate() {
-        if i > 0 && (digits.len() - i).is_multiple_of(3) {
-            out.push(',');
-        }
-        out.push(ch);
-    }
-    out
 }
 
 /// Seconds as `2h 05m`, `43m 16s` or `9s`.
@@ -306,6 +294,7 @@ fn cut_logs_back(run: &RunDir, update: u64, global_step: u64) -> Result<(), PpoE
 fn bootstrap_truncated<A: Agent>(
     valid: &A,
     observer: &mut Observer,
+    state: &RecurrentState,
     step: &EnvStep,
     gamma: f64,
     rewards: &mut [f32],
@@ -313,7 +302,7 @@ fn bootstrap_truncated<A: Agent>(
     if step.truncated.is_empty() {
         return Ok(());
     }
-    let sub = step.act.state.select(&step.truncated);
+    let sub = state.select(&step.truncated);
     let mut finals_f32 = Vec::new();
     let frames = observer.frozen(&step.finals, step.truncated.len(), &mut finals_f32);
     let v = valid.value(frames, &vec![false; step.truncated.len()], &sub)?;
@@ -913,11 +902,12 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         );
         let mut finished = Vec::new();
         let seq_len = self.config.sequence_length();
+        let mut step = EnvStep::default();
         for t in 0..t_max {
             if r.chunks > 1 && t > 0 && t % seq_len == 0 {
                 r.chunk_states.push(self.state.clone());
             }
-            let step = act_and_step(
+            let act = act_and_step(
                 &valid,
                 &mut self.envs,
                 &mut self.observer,
@@ -927,6 +917,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                 ActMode::Sample,
                 rng,
                 |o| r.push(o.frames, o.starts, o.act),
+                &mut step,
             )?;
             (inference_s, env_s) = (inference_s + step.inference_s, env_s + step.env_s);
             self.global_step += n as u64;
@@ -941,12 +932,13 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             bootstrap_truncated(
                 &valid,
                 &mut self.observer,
+                &act.state,
                 &step,
                 self.config.gamma,
                 &mut r.rewards[first_reward..],
             )?;
             inference_s += t2.elapsed().as_secs_f64();
-            self.state = step.act.state;
+            self.state = act.state;
         }
         self.remember(&finished);
         self.finish_rollout(&valid, &mut r)?;
@@ -996,6 +988,5 @@ mod tests {
         assert_eq!(super::duration(9.4), "9s");
         assert_eq!(super::duration(2_596.4), "43m 16s");
         assert_eq!(super::duration(12_304.0), "3h 25m");
-        assert_eq!(super::thousands(2_000_896), "2,000,896");
     }
 }

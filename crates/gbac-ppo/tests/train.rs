@@ -554,9 +554,10 @@ fn act_and_step_marks_starts_and_keeps_truncated_final_frames() {
     let mut starts = vec![true; 2];
     let mut state = model.initial_state(2);
     let mut seen = Vec::new();
+    let mut step = gbac_ppo::EnvStep::default();
     for t in 0..2 {
         let first_frame = envs.observations()[0];
-        let step = act_and_step(
+        let act = act_and_step(
             &model,
             &mut envs,
             &mut observer,
@@ -566,6 +567,7 @@ fn act_and_step_marks_starts_and_keeps_truncated_final_frames() {
             ActMode::Sample,
             &mut rng,
             |o| seen.push((o.starts.to_vec(), o.raw[0], o.act.actions.len())),
+            &mut step,
         )
         .unwrap();
         assert_eq!(seen[t].1, first_frame, "the model saw the envs' frames");
@@ -590,7 +592,7 @@ fn act_and_step_marks_starts_and_keeps_truncated_final_frames() {
             assert_eq!(ended, vec![0, 1]);
             assert!(step.episodes.iter().all(|(_, e)| e.length == 2));
         }
-        state = step.act.state;
+        state = act.state;
     }
     assert_eq!(
         seen[0].0,
