@@ -114,8 +114,8 @@ pub struct RunArgs {
     #[arg(long)]
     pub run_dir: Option<PathBuf>,
     /// Continue the run in --run-dir with the settings it was started with; only
-    /// --total-steps (to extend or shorten it), --eval-episodes, --checkpoint-every and
-    /// --env-timeout may change, other flags must match the run.
+    /// --total-steps (to extend or shorten it), --eval-episodes, --checkpoint-every,
+    /// --env-timeout and --no-tensorboard may change, other flags must match the run.
     #[arg(long)]
     pub resume: bool,
     /// How often to write latest.ckpt: updates (`10`) or a duration (`90s`, `5m`, `1h`);
@@ -125,6 +125,10 @@ pub struct RunArgs {
     /// Seconds a Python worker may take to answer before it counts as hung (default 60).
     #[arg(long)]
     pub env_timeout: Option<f64>,
+    /// Write no TensorBoard event file into the run directory (by default one is kept
+    /// beside metrics.jsonl: `tensorboard --logdir runs`).
+    #[arg(long)]
+    pub no_tensorboard: bool,
     /// Test episodes of the best checkpoint after training.
     #[arg(long)]
     pub eval_episodes: Option<usize>,
@@ -268,6 +272,7 @@ impl RunArgs {
         Ok(RunOptions {
             checkpoint_every: self.checkpoint_every.unwrap_or_default(),
             env_timeout,
+            tensorboard: !self.no_tensorboard,
         })
     }
 
@@ -505,8 +510,13 @@ fn train_and_test(exp: &Experiment, dir: &Path, resume: bool, options: RunOption
     println!("\n{summary}");
     if !summary.interrupted {
         println!(
-            "checkpoints, metrics.jsonl and episodes.jsonl are in {}; train it longer with \
-             --run-dir {} --resume --total-steps N",
+            "checkpoints, metrics.jsonl and episodes.jsonl{} are in {}; train it longer \
+             with --run-dir {} --resume --total-steps N",
+            if options.tensorboard {
+                " (and TensorBoard's event file)"
+            } else {
+                ""
+            },
             dir.display(),
             dir.display()
         );
@@ -627,6 +637,9 @@ fn run_all(
         ]);
         if let Some(t) = options.env_timeout {
             args.extend(["--env-timeout".into(), t.as_secs_f64().to_string()]);
+        }
+        if !options.tensorboard {
+            args.push("--no-tensorboard".into());
         }
         println!(
             "started {} (log: {})",

@@ -729,7 +729,8 @@ impl Experiment {
                     Trainer::new(model, envs, exp.train.clone())?.with_run_dir(self.dir)?
                 }
                 .with_progress(ProgressMode::Auto)
-                .with_checkpoint_every(self.options.checkpoint_every);
+                .with_checkpoint_every(self.options.checkpoint_every)
+                .with_tensorboard(self.options.tensorboard);
                 let _stop = StopGuard::install(trainer.stop_handle())?;
                 println!("{}: {}", exp.run_name(), exp.summary_line());
                 Ok(trainer.train()?)
@@ -773,12 +774,25 @@ impl Experiment {
 
 /// How a run is carried out, besides its settings: what may differ between a run and its
 /// resumption without changing what it learns.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RunOptions {
     /// How often `latest.ckpt` is written (default every 5 minutes).
     pub checkpoint_every: CheckpointEvery,
     /// How long a Python worker may take to answer (default: [`GymConfig`]'s 60 s).
     pub env_timeout: Option<std::time::Duration>,
+    /// Keep a TensorBoard event file in the run directory (default on; `--no-tensorboard`
+    /// turns it off; see [`gbac_ppo::tensorboard`]).
+    pub tensorboard: bool,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            checkpoint_every: CheckpointEvery::default(),
+            env_timeout: None,
+            tensorboard: true,
+        }
+    }
 }
 
 /// The command-line flag of each [`TrainConfig`] field.

@@ -6,6 +6,7 @@
 //! - [`ppo_update`]: one update over a rollout, with [`Optimizers`] for the two learning rates.
 //! - [`Trainer`]: rollouts on a `VecEnv`, updates, metrics (`metrics.jsonl`, CleanRL's names),
 //!   progress, checkpoints (`latest.ckpt`, `best.ckpt`, written atomically) and resume.
+//! - [`tensorboard`]: the metrics as TensorBoard event files, beside `metrics.jsonl`.
 //!
 //! ```no_run
 //! use gbac_envs::ThreadedVecEnv;
@@ -32,6 +33,7 @@ pub mod grads;
 mod metrics;
 mod rollout;
 mod stepping;
+pub mod tensorboard;
 mod trainer;
 mod update;
 

@@ -61,8 +61,9 @@ pub struct Metrics {
     /// Location clip fraction.
     #[serde(rename = "losses/loc_clipfrac")]
     pub loc_clipfrac: f64,
-    /// Explained variance of the values over the rollout's returns.
-    #[serde(rename = "losses/explained_variance")]
+    /// Explained variance of the values over the rollout's returns (NaN when the returns
+    /// are constant, written as `null`).
+    #[serde(rename = "losses/explained_variance", deserialize_with = "nan_if_null")]
     pub explained_variance: f64,
     /// Global gradient norm before clipping (mean over minibatches).
     #[serde(rename = "losses/grad_norm")]
@@ -97,6 +98,16 @@ pub struct Metrics {
     /// Seconds spent in the PPO update (all epochs and minibatches).
     #[serde(rename = "perf/update_s")]
     pub update_s: f64,
+    /// When the update finished, in seconds since the Unix epoch (TensorBoard's wall time;
+    /// absent in runs written before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wall_time: Option<f64>,
+}
+
+/// JSON has no NaN: serde_json writes it as `null`, which reads back as NaN here (a line
+/// with a NaN explained variance would otherwise not read back at all).
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 impl Metrics {
@@ -128,7 +139,59 @@ impl Metrics {
             env_s: 0.0,
             inference_s: 0.0,
             update_s: 0.0,
+            wall_time: None,
         }
+    }
+
+    /// The names of [`glimpse_location`](Self::glimpse_location)'s four values, as
+    /// [`scalars`](Self::scalars) tags them (under `charts/glimpse_location/`).
+    pub const GLIMPSE_LOCATION_NAMES: [&'static str; 4] =
+        ["row_mean", "row_std", "col_mean", "col_std"];
+
+    /// Every value of this update's `metrics.jsonl` line as a named scalar, under the line's
+    /// own names (`charts/SPS`, `losses/value_loss`, `perf/env_s`, ...), the glimpse
+    /// location's four as `charts/glimpse_location/row_mean` etc. and the probes' as
+    /// `probe/<name>`; what the line leaves out (no episode finished, a NaN) is left out.
+    /// The counters `update` and `global_step` (the x axis) and `wall_time` are not scalars.
+    ///
+    /// ```
+    /// # let line = r#"{"update":1,"global_step":256,"charts/episodic_return":null,"charts/episodic_length":null,"charts/avg_return_last_100":null,"charts/SPS":900.0,"charts/learning_rate":0.001,"losses/value_loss":0.5,"losses/policy_loss":0.0,"losses/loc_loss":0.0,"losses/action_entropy":1.0,"losses/loc_entropy":0.0,"losses/action_approx_kl":0.0,"losses/loc_approx_kl":0.0,"losses/action_clipfrac":0.0,"losses/loc_clipfrac":0.0,"losses/explained_variance":null,"losses/grad_norm":0.1,"perf/env_s":0.1,"perf/inference_s":0.1,"perf/update_s":0.1,"charts/glimpse_location":[0.0,0.5,0.0,0.5]}"#;
+    /// let m: gbac_ppo::Metrics = serde_json::from_str(line).unwrap();
+    /// let scalars = m.scalars();
+    /// assert!(scalars.contains(&("charts/SPS".into(), 900.0)));
+    /// assert!(scalars.contains(&("charts/glimpse_location/row_std".into(), 0.5)));
+    /// assert!(!scalars.iter().any(|(tag, _)| tag == "charts/episodic_return"));
+    /// ```
+    pub fn scalars(&self) -> Vec<(String, f64)> {
+        let serde_json::Value::Object(map) = serde_json::to_value(self).expect("metrics serialise")
+        else {
+            unreachable!("metrics serialise to an object")
+        };
+        let mut out = Vec::with_capacity(map.len() + 4);
+        for (name, value) in map {
+            match value {
+                _ if matches!(name.as_str(), "update" | "global_step" | "wall_time") => {}
+                serde_json::Value::Number(n) => out.extend(n.as_f64().map(|v| (name, v))),
+                serde_json::Value::Array(values) => {
+                    for (i, v) in values.iter().enumerate() {
+                        let part = match name.as_str() {
+                            "charts/glimpse_location" => Self::GLIMPSE_LOCATION_NAMES
+                                .get(i)
+                                .map_or(i.to_string(), |s| (*s).to_owned()),
+                            _ => i.to_string(),
+                        };
+                        out.extend(v.as_f64().map(|v| (format!("{name}/{part}"), v)));
+                    }
+                }
+                serde_json::Value::Object(values) => {
+                    for (key, v) in values {
+                        out.extend(v.as_f64().map(|v| (format!("{name}/{key}"), v)));
+                    }
+                }
+                _ => {}
+            }
+        }
+        out
     }
 }
 
@@ -302,6 +365,25 @@ mod tests {
         let values = [0.5, 2.5, 2.5, 4.5];
         assert!((explained_variance(&values, &returns) - 0.8).abs() < 1e-12);
         assert!(explained_variance(&[1.0, 2.0], &[3.0, 3.0]).is_nan());
+    }
+
+    #[test]
+    fn a_nan_explained_variance_reads_back() {
+        let mut m = Metrics::from_stats(3, 96, &UpdateStats::default());
+        m.explained_variance = f64::NAN;
+        let line = serde_json::to_string(&m).unwrap();
+        assert!(
+            line.contains("\"losses/explained_variance\":null"),
+            "{line}"
+        );
+        let back: Metrics = serde_json::from_str(&line).unwrap();
+        assert!(back.explained_variance.is_nan());
+        assert!(
+            !back
+                .scalars()
+                .iter()
+                .any(|(t, _)| t == "losses/explained_variance")
+        );
     }
 
     #[test]

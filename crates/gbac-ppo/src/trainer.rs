@@ -23,6 +23,7 @@ use crate::metrics::{
 };
 use crate::rollout::Rollout;
 use crate::stepping::{EnvStep, Observer, act_and_step};
+use crate::tensorboard::{EventWriter, write_run_events};
 use crate::update::{Optimizers, ppo_update};
 use crate::{PpoError, TrainConfig, gae};
 
@@ -249,6 +250,10 @@ pub struct Trainer<A: Agent + Clone, V: VecEnv> {
     /// Per-pixel observation normalisation (CarRacing), with the current frames normalised.
     observer: Observer,
     probe: Option<Probe<A>>,
+    /// Whether to keep a TensorBoard event file in the run directory.
+    tensorboard: bool,
+    /// That file, opened (written anew from `metrics.jsonl`) at the first update.
+    events: Option<EventWriter>,
     /// For a resumed trainer: whether the envs and the rollout position were restored.
     resumed_exactly: Option<bool>,
 }
@@ -354,6 +359,8 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         Ok(Self {
             observer,
             probe: None,
+            tensorboard: true,
+            events: None,
             optimizers: Optimizers::new(&model, &config),
             state: model.valid().initial_state(n),
             model,
@@ -379,7 +386,9 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
     }
 
     /// Record the run in `dir` (created if missing): `config.json`, `metrics.jsonl`,
-    /// `episodes.jsonl`, `latest.ckpt` and `best.ckpt`.
+    /// `episodes.jsonl`, `latest.ckpt`, `best.ckpt` and a TensorBoard event file
+    /// (`events.out.tfevents.*.gbac`, unless [`with_tensorboard`](Self::with_tensorboard)
+    /// turns it off).
     pub fn with_run_dir(mut self, dir: impl AsRef<Path>) -> Result<Self, PpoError> {
         let run = RunDir {
             root: dir.as_ref().to_path_buf(),
@@ -453,6 +462,16 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             .observe(trainer.envs.observations(), n, !exact);
         cut_logs_back(&run, m.update, m.global_step)?;
         trainer.with_run_dir(run.root)
+    }
+
+    /// Keep a TensorBoard event file in the run directory (default on): the scalars of each
+    /// `metrics.jsonl` line under the same names ([`Metrics::scalars`]) at its
+    /// `global_step`. At the first update of this trainer it is written anew from
+    /// `metrics.jsonl` (for a resumed run, already cut back to the checkpoint: no step is
+    /// written twice) and then appended to; see [`crate::tensorboard`].
+    pub fn with_tensorboard(mut self, on: bool) -> Self {
+        self.tensorboard = on;
+        self
     }
 
     /// Report progress this way (default [`ProgressMode::Auto`]).
@@ -858,11 +877,19 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         if improved {
             self.best_avg = metrics.avg_return_last_100;
         }
-        if let Some((_, lines, episodes)) = &mut self.run {
+        metrics.wall_time = Some(crate::tensorboard::unix_now());
+        if let Some((run, lines, episodes)) = &mut self.run {
             for e in &finished {
                 episodes.write(e)?;
             }
             lines.write(&metrics)?;
+            if self.tensorboard {
+                match &mut self.events {
+                    Some(events) => events.write_metrics(&metrics)?,
+                    // Written anew from metrics.jsonl, this update's line included.
+                    None => self.events = Some(write_run_events(run.root())?),
+                }
+            }
         }
         if improved && self.run.is_some() {
             let interval_s = match self.checkpoint_every {

@@ -99,12 +99,19 @@ fn a_run_directory_records_metrics_and_resumes() {
     let mut trainer = Trainer::new(small_ppo_lstm(&device), envs(8), cfg.clone())
         .unwrap()
         .with_progress(ProgressMode::Silent)
+        .with_tensorboard(false)
         .with_run_dir(dir.path())
         .unwrap();
     let first = trainer.train_until(3).unwrap();
     assert_eq!(first.updates, 3);
     let saved = trainer.model().clone();
     drop(trainer);
+    assert!(
+        gbac_ppo::tensorboard::event_files(dir.path())
+            .unwrap()
+            .is_empty(),
+        "with_tensorboard(false) writes no event file"
+    );
 
     let metrics = std::fs::read_to_string(dir.path().join("metrics.jsonl")).unwrap();
     assert_eq!(metrics.lines().count(), 3);
@@ -145,6 +152,42 @@ fn a_run_directory_records_metrics_and_resumes() {
             .count(),
         6
     );
+    // The resumed trainer keeps an event file (the default): all six updates, the three
+    // trained without one included.
+    let events = gbac_ppo::tensorboard::event_files(dir.path()).unwrap();
+    assert_eq!(events.len(), 1, "{events:?}");
+    let steps: std::collections::BTreeSet<i64> = gbac_ppo::tensorboard::read_scalars(&events[0])
+        .unwrap()
+        .iter()
+        .map(|s| s.step)
+        .collect();
+    assert_eq!(
+        steps.into_iter().collect::<Vec<_>>(),
+        [256, 512, 768, 1024, 1280, 1536]
+    );
+}
+
+/// Each update's scalars in the event file, once, at its step: what `metrics.jsonl` holds.
+fn assert_events_match_metrics(dir: &std::path::Path) {
+    let events = gbac_ppo::tensorboard::event_files(dir).unwrap();
+    assert_eq!(events.len(), 1, "one event file: {events:?}");
+    let (lines, _) =
+        gbac_ppo::read_json_lines::<gbac_ppo::Metrics>(&dir.join("metrics.jsonl")).unwrap();
+    let want: Vec<(i64, String, f32)> = lines
+        .iter()
+        .flat_map(|m| {
+            m.scalars()
+                .into_iter()
+                .map(|(tag, v)| (m.global_step as i64, tag, v as f32))
+        })
+        .collect();
+    let got: Vec<(i64, String, f32)> = gbac_ppo::tensorboard::read_scalars(&events[0])
+        .unwrap()
+        .into_iter()
+        .map(|s| (s.step, s.tag, s.value))
+        .collect();
+    assert!(want.len() >= 15 * lines.len(), "{} scalars", want.len());
+    assert_eq!(got, want);
 }
 
 /// A crash after an update wrote its log lines but before its checkpoint was renamed into
@@ -203,6 +246,8 @@ fn a_resume_cuts_the_logs_back_to_its_checkpoint() {
         lines.iter().map(|m| m.update).collect::<Vec<_>>(),
         [1, 2, 3, 4]
     );
+    // The event file, which held update 3 before the crash, holds it once.
+    assert_events_match_metrics(dir.path());
     let (after, bad) = gbac_ppo::read_json_lines::<gbac_ppo::EpisodeRecord>(&episodes).unwrap();
     assert_eq!(bad, 0);
     assert!(
