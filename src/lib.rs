@@ -57,3 +57,8 @@ pub use gbac_ppo as ppo;
 
 /// burn, at the version gbac is built with, so users name the same types.
 pub use burn;
+
+/// The README's examples, compiled and run as doctests (the runner's included).
+#[cfg(all(doctest, feature = "runner"))]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

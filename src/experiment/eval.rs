@@ -34,6 +34,16 @@ pub(super) fn checkpoint_to_test(dir: &Path) -> Result<(PathBuf, &'static str)> 
 }
 
 pub(super) fn evaluate(exp: &Experiment, dir: &Path) -> Result<Results> {
+    evaluate_watched(exp, dir, &mut |_| {})
+}
+
+/// [`evaluate`], with `watch` shown every step's [`Act`] of every test env (the tests
+/// compare them with a [`super::TrainedAgent`]'s).
+pub(super) fn evaluate_watched(
+    exp: &Experiment,
+    dir: &Path,
+    watch: &mut dyn FnMut(&Act),
+) -> Result<Results> {
     if exp.eval_episodes == 0 {
         return Err(format!(
             "--eval-episodes is 0: test at least one episode (the results in {} are left as they are)",
@@ -49,6 +59,7 @@ pub(super) fn evaluate(exp: &Experiment, dir: &Path) -> Result<Results> {
         model: Vec<u8>,
         obs_norm: Option<RunningMeanStd>,
         dir: &'a Path,
+        watch: &'a mut dyn FnMut(&Act),
     }
     impl ModelTask for Eval<'_> {
         type Output = (Vec<f64>, Recording, usize);
@@ -77,7 +88,7 @@ pub(super) fn evaluate(exp: &Experiment, dir: &Path) -> Result<Results> {
                 }
                 _ => None,
             };
-            let (returns, recording) = play(&model, exp, norm)?;
+            let (returns, recording) = play(&model, exp, norm, self.watch)?;
             Ok((returns, recording, parameters))
         }
     }
@@ -85,6 +96,7 @@ pub(super) fn evaluate(exp: &Experiment, dir: &Path) -> Result<Results> {
         model: checkpoint.model,
         obs_norm: meta.obs_norm.clone(),
         dir,
+        watch,
     })?;
     let (test_mean, test_std) = mean_std(&returns);
     // The run's totals are the latest checkpoint's (the best one may be older).
@@ -188,21 +200,27 @@ pub(crate) fn play_episodes<A: Agent, V: VecEnv>(
     Ok(returns)
 }
 
-/// Plays test episodes until `exp.eval_episodes` are done; records env 0's first one.
+/// How many envs the test episodes of `exp` run on at once.
+pub(super) fn test_envs(exp: &Experiment) -> usize {
+    exp.train.num_envs.min(exp.eval_episodes).max(1)
+}
+
+/// Plays test episodes until `exp.eval_episodes` are done; records env 0's first one;
+/// `watch` sees every step's choice.
 /// With `norm`, frames are normalised with the training run's frozen statistics.
 fn play<A: Agent>(
     model: &A,
     exp: &Experiment,
     norm: Option<ObservationNormalizer>,
+    watch: &mut dyn FnMut(&Act),
 ) -> Result<(Vec<f64>, Recording)> {
-    let n = exp.train.num_envs.min(exp.eval_episodes).max(1);
-    let mut envs = exp.make_envs(n)?;
+    let mut envs = exp.make_envs(test_envs(exp))?;
     let channels = envs.observation_spec().channels;
     let mut recording = Recording::new(exp.game.frame(exp.resize), channels);
     let mut recording_done = false;
     let started = Instant::now();
     let mut last_print = Instant::now();
-    let seed = exp.train.seed.wrapping_add(1_000_003);
+    let seed = super::TrainedAgent::test_seed(exp);
     let returns = play_episodes(
         model,
         &mut envs,
@@ -216,6 +234,7 @@ fn play<A: Agent>(
                 act,
                 episodes_done,
             } => {
+                watch(act);
                 if !recording_done {
                     let location = act.glimpse_locations.as_ref().map(|l| l[0]);
                     recording.push(frame, location);

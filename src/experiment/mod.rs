@@ -21,6 +21,7 @@
 //! # }
 //! ```
 
+pub mod agent;
 pub mod cli;
 pub mod credit;
 mod eval;
@@ -44,6 +45,7 @@ use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
+pub use agent::{AgentStep, CheckpointKind, TrainedAgent};
 pub use results::Results;
 
 /// Errors of the experiment commands: each says what failed and what to do.
