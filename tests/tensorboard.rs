@@ -43,9 +43,8 @@ fn catch(run_dir: &Path, extra: &[&str]) {
 
 /// Every scalar TensorBoard reads in `dir`: tag -> `(step, value)` in order.
 fn read_with_tensorboard(python: &Path, dir: &Path) -> BTreeMap<String, Vec<(i64, f64)>> {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_tensorboard.py");
     let out = std::process::Command::new(python)
-        .arg(script)
+        .args(["-c", include_str!("python/read_tensorboard.py")])
         .arg(dir)
         .output()
         .unwrap();

@@ -64,12 +64,9 @@ impl Case {
 }
 
 fn golden() -> Golden {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../tests/fixtures/gbac-wrappers-golden.json"
-    );
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {path}: {e}"));
-    serde_json::from_str(&text).expect("wrappers fixture parses")
+    // Compiled in: the test binary reads no path that moves with the checkout.
+    let text = include_str!("../../../tests/fixtures/gbac-wrappers-golden.json");
+    serde_json::from_str(text).expect("wrappers fixture parses")
 }
 
 fn mismatches(got: &[u8], want: &[u8]) -> Vec<(usize, u8, u8)> {

@@ -56,12 +56,9 @@ impl RetinaCase {
 }
 
 fn cases() -> Vec<RetinaCase> {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../tests/fixtures/gbac-golden.json"
-    );
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {path}: {e}"));
-    let golden: Golden = serde_json::from_str(&text).expect("golden fixture parses");
+    // Compiled in: the test binary reads no path that moves with the checkout.
+    let text = include_str!("../../../tests/fixtures/gbac-golden.json");
+    let golden: Golden = serde_json::from_str(text).expect("golden fixture parses");
     assert_eq!(golden.retina.len(), 11, "every retina case is read");
     golden.retina
 }

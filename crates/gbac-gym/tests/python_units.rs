@@ -11,7 +11,12 @@ fn the_worker_wrappers_pass_their_python_tests() {
     let Some(py) = common::python(Backend::Gymnasium) else {
         return;
     };
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/python");
+    // Where cargo runs the test from now (a binary built in another checkout keeps its
+    // compile-time path).
+    let dir = std::path::PathBuf::from(
+        std::env::var_os("CARGO_MANIFEST_DIR").unwrap_or(env!("CARGO_MANIFEST_DIR").into()),
+    )
+    .join("python");
     let out = Command::new(py.executable())
         .args(["-m", "unittest", "-v", "test_worker"])
         .current_dir(dir)

@@ -7,12 +7,9 @@ use gbac_networks::distributions::{TruncatedNormal, TruncatedNormalTensor};
 use serde_json::Value;
 
 fn cases() -> Vec<Value> {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../tests/fixtures/gbac-golden.json"
-    ))
-    .expect("golden fixtures");
-    let json: Value = serde_json::from_str(&text).unwrap();
+    // Compiled in: the test binary reads no path that moves with the checkout.
+    let text = include_str!("../../../tests/fixtures/gbac-golden.json");
+    let json: Value = serde_json::from_str(text).unwrap();
     json["truncated_normal"].as_array().unwrap().clone()
 }
 

@@ -19,12 +19,9 @@ fn flat_f32(v: &Value) -> Vec<f32> {
 
 #[test]
 fn every_golden_case() {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../tests/fixtures/gbac-golden.json"
-    ))
-    .unwrap();
-    let json: Value = serde_json::from_str(&text).unwrap();
+    // Compiled in: the test binary reads no path that moves with the checkout.
+    let text = include_str!("../../../tests/fixtures/gbac-golden.json");
+    let json: Value = serde_json::from_str(text).unwrap();
     let cases = json["gae"].as_array().unwrap();
     assert_eq!(cases.len(), 12);
     for c in cases {
