@@ -10,10 +10,10 @@
 //! recurrent state is kept inside ([`act`](TrainedAgent::act)) or handed back and forth
 //! ([`act_with`](TrainedAgent::act_with)).
 //!
-//! Actions are sampled by default, as the runner's test episodes are
-//! ([`ActMode::Sample`], from a generator seeded with [`with_seed`](TrainedAgent::with_seed));
-//! with the runner's seed and environment seed, the actions are the runner's own
-//! (`TrainedAgent::test_seed`).
+//! Actions are sampled by default, as the runner's test episodes are ([`ActMode::Sample`]),
+//! from a generator seeded with [`TrainedAgent::test_seed`] (or
+//! [`with_seed`](TrainedAgent::with_seed)); on envs reset with that same seed, as the
+//! runner's test resets them, the actions are the runner's own, step for step.
 //!
 //! ```no_run
 //! use gbac::experiment::{CheckpointKind, TrainedAgent};

@@ -135,8 +135,17 @@ pub fn learning_curves(
         (y_min, y_max) = (-1.0, 1.0);
     }
     let pad = ((y_max - y_min) * 0.05).max(0.5);
+    // The largest caption size up to 22 at which the title fits the picture's width.
+    let (width, _) = root.dim_in_pixel();
+    let size = (10..=22)
+        .rev()
+        .find(|&size| {
+            root.estimate_text_size(title, &("sans-serif", size).into_text_style(&root))
+                .is_ok_and(|(w, _)| w + 30 <= width)
+        })
+        .unwrap_or(10);
     let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
+        .caption(title, ("sans-serif", size))
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(60)
