@@ -53,7 +53,7 @@ pub use gbac::{Gbac, GbacConfig, LocationNetwork};
 /// The frame and retina types the model configurations nest.
 pub use gbac_glimpse::{FrameShape, RetinaConfig};
 pub use heads::ActorCritic;
-pub use summary::ModelSummary;
+pub use summary::{ModelSummary, SummaryRow};
 
 /// The seed `init(device)` draws weights from; `init_with_rng` takes any RNG.
 pub const DEFAULT_INIT_SEED: u64 = 0x6bac;

@@ -138,7 +138,7 @@ fn both<F: Fn(usize) + Sync>(macs: usize, f: F) {
     let threads = !SEQUENTIAL.load(std::sync::atomic::Ordering::Relaxed);
     #[cfg(not(test))]
     let threads = true;
-    if threads && macs >= PARALLEL_MACS {
+    if threads && macs >= PARALLEL_MACS && !super::on_one_thread() {
         std::thread::scope(|s| {
             s.spawn(|| f(1));
             f(0);

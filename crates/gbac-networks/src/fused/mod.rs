@@ -25,6 +25,8 @@
 use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
 
 #[cfg(feature = "flex")]
+mod adam;
+#[cfg(feature = "flex")]
 pub(crate) mod conv;
 #[cfg(feature = "flex")]
 mod gemm;
@@ -164,4 +166,101 @@ pub fn enabled() -> bool {
 /// [`available`]).
 pub fn set_enabled(on: bool) {
     STATE.store(if on && available() { ON } else { OFF }, Ordering::Relaxed);
+}
+
+/// Adam with burn's default betas and `epsilon` for a [`burn::optim::ModuleOptimizer`]: on
+/// burn-flex each parameter's step is one pass over its values (`FusedAdam`), giving burn's
+/// [`Adam`](burn::optim::Adam) bits at a fraction of its time; elsewhere, and with fused ops
+/// disabled, it is burn's Adam. Its state is burn's `AdamState`, so either one loads the
+/// other's saved state.
+///
+/// ```
+/// let optimizer = gbac_networks::fused::adam(1e-5);
+/// # let _ = optimizer;
+/// ```
+pub fn adam(epsilon: f32) -> burn::optim::ModuleOptimizer {
+    #[cfg(feature = "flex")]
+    {
+        burn::optim::ModuleOptimizer::from(adam::FusedAdam::new(epsilon))
+    }
+    #[cfg(not(feature = "flex"))]
+    {
+        burn::optim::AdamConfig::new().with_epsilon(epsilon).init()
+    }
+}
+
+/// The sum of the squares of `t`'s values, accumulated in `f64` on the host, when `t` is an
+/// `f32` burn-flex tensor (without autodiff) and fused ops are enabled; `None` otherwise (use
+/// tensor ops then). One pass instead of a square, a sum and a read-back per tensor.
+///
+/// ```
+/// use burn::tensor::{Device, Tensor};
+///
+/// let t = Tensor::<1>::from_floats([3.0, 4.0], &Device::flex());
+/// if let Some(s) = gbac_networks::fused::sum_squares(&t) {
+///     assert_eq!(s, 25.0);
+/// }
+/// ```
+pub fn sum_squares<const D: usize>(t: &burn::tensor::Tensor<D>) -> Option<f64> {
+    #[cfg(feature = "flex")]
+    {
+        if !enabled() {
+            return None;
+        }
+        let p = contiguous(&t.clone().try_into_primitive::<burn::backend::Flex>().ok()?)?;
+        // Eight running sums (so the loop vectorises), added at the end.
+        let values = slice(&p);
+        let mut lanes = [0.0f64; 8];
+        let chunks = values.chunks_exact(8);
+        let rest: f64 = chunks
+            .remainder()
+            .iter()
+            .map(|&v| f64::from(v) * f64::from(v))
+            .sum();
+        for chunk in chunks {
+            for (lane, &v) in lanes.iter_mut().zip(chunk) {
+                *lane += f64::from(v) * f64::from(v);
+            }
+        }
+        Some(lanes.iter().sum::<f64>() + rest)
+    }
+    #[cfg(not(feature = "flex"))]
+    {
+        let _ = t;
+        None
+    }
+}
+
+thread_local! {
+    static ONE_THREAD: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f` with this thread's fused ops kept on this thread: a large convolution then runs
+/// its two halves one after the other instead of handing one to a second thread.
+///
+/// For callers that already keep every core busy, such as the PPO update running the
+/// halves of a minibatch on threads of their own. The numbers are the same either way (the
+/// halves are fixed by the batch); only where they run changes.
+///
+/// ```
+/// use gbac_networks::fused;
+///
+/// assert!(!fused::on_one_thread());
+/// let inside = fused::one_thread(fused::on_one_thread);
+/// assert!(inside && !fused::on_one_thread());
+/// ```
+pub fn one_thread<R>(f: impl FnOnce() -> R) -> R {
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            ONE_THREAD.with(|c| c.set(self.0));
+        }
+    }
+    let _restore = Restore(ONE_THREAD.with(|c| c.replace(true)));
+    f()
+}
+
+/// Whether this thread is inside [`one_thread`].
+pub fn on_one_thread() -> bool {
+    ONE_THREAD.with(std::cell::Cell::get)
 }
