@@ -19,7 +19,7 @@ mod support;
 
 use std::hint::black_box;
 
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 use criterion::Criterion;
 use gbac::device::default_device;
@@ -131,7 +131,7 @@ fn bench_model<A: Agent + Clone>(c: &mut Criterion, name: &str, model: A) {
     });
 
     let recorded = record(&valid);
-    let mut optimizer = AdamConfig::new().with_epsilon(1e-5).init();
+    let mut optimizer = fused::adam(1e-5);
     let mut trained = Some(model.clone());
     group.bench_function("train minibatch 2 x 128 (fwd + bwd + Adam)", |b| {
         b.iter_custom(|iters| {
@@ -224,6 +224,49 @@ fn bench_gbac_parts(c: &mut Criterion, suffix: &str) {
     group.finish();
 }
 
+/// Forward multiply-adds of one sample, from the model's layer table: a layer with a
+/// `[C, H, W]` output applies each weight at every output position, any other layer once
+/// (bias terms count as weights: within ~1%). Also the first layer's share, whose input
+/// gradient the backward skips.
+fn forward_macs<A: Agent>(model: &A) -> (f64, f64) {
+    let rows = model.summary().rows;
+    let macs = |r: &gbac::networks::SummaryRow| match r.output.as_slice() {
+        [_, h, w] => (r.params * h * w) as f64,
+        _ => r.params as f64,
+    };
+    let first = rows.iter().find(|r| r.params > 0).map_or(0.0, macs);
+    (rows.iter().map(macs).sum(), first)
+}
+
+/// FLOPs of a minibatch's forward and backward: 2 per multiply-add; the backward does each
+/// layer's weight gradient and every input gradient but the first layer's.
+fn fwd_bwd_flops<A: Agent>(model: &A) -> f64 {
+    let (macs, first) = forward_macs(model);
+    2.0 * (3.0 * macs - first) * (MB_ENVS * MB_STEPS) as f64
+}
+
+/// The roof: burn-flex's own fp32 matmul (the `gemm` crate, on rayon's threads) on large
+/// square matrices, best GFLOP/s over `n` = 1024 and 2048, medians of a few products.
+fn gemm_roof() -> f64 {
+    let device = default_device();
+    [1024usize, 2048]
+        .into_iter()
+        .map(|n| {
+            let a = Tensor::<2>::random([n, n], burn::tensor::Distribution::Default, &device);
+            let b = Tensor::<2>::random([n, n], burn::tensor::Distribution::Default, &device);
+            let run = || {
+                let t = std::time::Instant::now();
+                black_box(a.clone().matmul(b.clone()).into_data());
+                t.elapsed().as_secs_f64()
+            };
+            run();
+            let mut times: Vec<f64> = (0..if n > 1024 { 5 } else { 15 }).map(|_| run()).collect();
+            times.sort_by(f64::total_cmp);
+            2.0 * (n as f64).powi(3) / times[times.len() / 2] / 1e9
+        })
+        .fold(0.0, f64::max)
+}
+
 fn ms(key: &str) -> Option<f64> {
     support::rate(key, 1).map(|r| 1e3 / r)
 }
@@ -252,21 +295,29 @@ const MODELS: [&str; 6] = [
 fn main() {
     let mut c = support::criterion();
     let device = default_device().autodiff();
+    let roof_before = gemm_roof();
+    let mut flops = std::collections::HashMap::new();
     for name in MODELS {
         // Fused ops on or off for this model's whole group (criterion runs each benchmark
         // as it is declared), so both paths are measured in this one run.
         let plain = name.ends_with(" plain");
         fused::set_enabled(!plain);
         if name.starts_with("gbac") {
-            bench_model(&mut c, name, GbacConfig::atari(6).init(&device).unwrap());
+            let model = GbacConfig::atari(6).init(&device).unwrap();
+            flops.insert(name, fwd_bwd_flops(&model));
+            bench_model(&mut c, name, model);
         } else if name.starts_with("ppo-lstm") {
-            bench_model(&mut c, name, PpoLstmConfig::atari(6).init(&device).unwrap());
+            let model = PpoLstmConfig::atari(6).init(&device).unwrap();
+            flops.insert(name, fwd_bwd_flops(&model));
+            bench_model(&mut c, name, model);
         } else {
             let config = PpoConfig::new(
                 gbac::networks::FrameShape::new(4, 84, 84),
                 ActionSpec::Discrete(6),
             );
-            bench_model(&mut c, name, config.init(&device).unwrap());
+            let model = config.init(&device).unwrap();
+            flops.insert(name, fwd_bwd_flops(&model));
+            bench_model(&mut c, name, model);
         }
         if name.starts_with("gbac") {
             bench_gbac_parts(&mut c, if plain { " plain" } else { "" });
@@ -274,29 +325,74 @@ fn main() {
     }
     fused::set_enabled(true);
     c.final_summary();
+    let roof_after = gemm_roof();
+    // The lower of the two: the machine's speed drifts within a run on a shared host, and the
+    // fraction of the roof should not flatter the models.
+    let roof = roof_before.min(roof_after);
 
     println!(
         "\nnetworks on {} (ms per call, medians)",
         gbac::device::CpuBackend::default()
     );
     println!(
-        "| model | rollout step, 8 envs | minibatch 2x128 fwd+bwd+Adam | of which fwd+bwd | projected env-steps/s |"
+        "roof: burn-flex fp32 matmul (n = 1024, 2048, both cores) {roof_before:.0} GFLOP/s before the models, {roof_after:.0} after; the fractions below use {roof:.0}"
     );
-    println!("|---|---|---|---|---|");
+    println!(
+        "| model | rollout step, 8 envs | minibatch 2x128 fwd+bwd+Adam | of which fwd+bwd | fwd+bwd GFLOP | GFLOP/s | of roof | projected env-steps/s |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
     for name in MODELS {
         let (r, m, fb) = (
             ms(&format!("{name} rollout")),
             ms(&format!("{name} minibatch")),
             ms(&format!("{name} fwd+bwd")),
         );
+        let gflop = flops.get(name).copied().unwrap_or(0.0) / 1e9;
+        let rate = fb.map(|t| gflop / (t / 1e3));
         println!(
-            "| {name} | {} | {} | {} | {} |",
+            "| {name} | {} | {} | {} | {gflop:.2} | {} | {} | {} |",
             fmt_ms(r),
             fmt_ms(m),
             fmt_ms(fb),
+            rate.map_or("-".into(), |g| format!("{g:.0}")),
+            rate.map_or("-".into(), |g| format!("{:.0}%", 100.0 * g / roof)),
             projected(r, m)
         );
     }
+    // The parts' FLOPs: the glimpse CNN's three layers forward and backward (its first layer
+    // without an input gradient) and each LSTM's gates (input and recurrent weights), forward
+    // and backward with its input's gradient, over 256 samples.
+    let gbac = GbacConfig::atari(6).init(&device).unwrap();
+    let rows = gbac.summary().rows;
+    let row_macs = |layer: &str| {
+        rows.iter()
+            .find(|r| r.layer == layer)
+            .map_or(0.0, |r| match r.output.as_slice() {
+                [_, h, w] => (r.params * h * w) as f64,
+                _ => r.params as f64,
+            })
+    };
+    let samples = (MB_ENVS * MB_STEPS) as f64;
+    let cnn_gflop = 2.0
+        * samples
+        * (3.0 * (row_macs("glimpse.conv1") + row_macs("glimpse.conv2") + row_macs("glimpse.fc"))
+            - row_macs("glimpse.conv1"))
+        / 1e9;
+    let lstm_gflop = |layer: &str| 2.0 * samples * 3.0 * row_macs(layer) / 1e9;
+    let part = |key: &str, gflop: f64| {
+        ms(key).map_or("-".into(), |t| {
+            let g = gflop / (t / 1e3);
+            format!("{g:.0} GFLOP/s, {:.0}% of roof", 100.0 * g / roof)
+        })
+    };
+    println!(
+        "\nGBAC parts, fused, against the roof: glimpse CNN fwd+bwd ({cnn_gflop:.2} GFLOP) {} | action LSTM ({:.2} GFLOP) {} | location LSTM ({:.2} GFLOP) {}",
+        part("part cnn", cnn_gflop),
+        lstm_gflop("action.lstm"),
+        part("part action lstm", lstm_gflop("action.lstm")),
+        lstm_gflop("location.lstm"),
+        part("part location lstm", lstm_gflop("location.lstm")),
+    );
     for (path, suffix) in [("fused", ""), ("plain", " plain")] {
         println!(
             "\nGBAC minibatch, part by part, {path} (ms): retina {} | glimpse CNN fwd+bwd {} | action LSTM {} | location LSTM {} | Adam (minibatch - fwd+bwd) {}",

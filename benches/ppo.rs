@@ -20,63 +20,77 @@ use gbac::networks::GbacConfig;
 use gbac::ppo::{ProgressMode, TrainConfig, Trainer};
 use support::timed;
 
-/// (env, inference, update) seconds of every measured iteration.
-static SPLITS: Mutex<Vec<[f64; 3]>> = Mutex::new(Vec::new());
+/// (env, inference, update) seconds of every measured iteration, per shard count.
+static SPLITS: Mutex<Vec<(usize, [f64; 3])>> = Mutex::new(Vec::new());
+
+/// The update's shard counts measured, back to back in one run: the one-thread update and
+/// the paper settings' default (each minibatch's two sequences on two threads).
+const SHARDS: [usize; 2] = [1, 2];
 
 fn main() {
     let device = default_device().autodiff();
-    let envs = ThreadedVecEnv::new(
-        (0..8)
-            .map(|_| EpisodeStatistics::new(Catch::new(CatchConfig::default()).unwrap()))
-            .collect(),
-    )
-    .unwrap();
-    let config = TrainConfig {
-        total_timesteps: 1024 * 10_000,
-        ..TrainConfig::atari()
-    };
-    let model = GbacConfig::atari(3).init(&device).unwrap();
-    let mut trainer = Trainer::new(model, envs, config)
-        .unwrap()
-        .with_progress(ProgressMode::Silent);
     let mut c = support::criterion()
         .sample_size(10)
         .warm_up_time(std::time::Duration::from_secs(1));
-    c.bench_function(
-        "ppo/gbac 3p x 40 iteration (8 x 128, 4 x 4), Catch 210x160",
-        |b| {
-            b.iter_custom(|iters| {
-                timed("iteration", iters, || {
-                    let next = trainer.updates_done() + 1;
-                    trainer.train_until(next).unwrap();
-                    let m = trainer.last_metrics().unwrap();
-                    SPLITS
-                        .lock()
-                        .unwrap()
-                        .push([m.env_s, m.inference_s, m.update_s]);
+    for shards in SHARDS {
+        let envs = ThreadedVecEnv::new(
+            (0..8)
+                .map(|_| EpisodeStatistics::new(Catch::new(CatchConfig::default()).unwrap()))
+                .collect(),
+        )
+        .unwrap();
+        let config = TrainConfig {
+            total_timesteps: 1024 * 10_000,
+            update_shards: shards,
+            ..TrainConfig::atari()
+        };
+        let model = GbacConfig::atari(3).init(&device).unwrap();
+        let mut trainer = Trainer::new(model, envs, config)
+            .unwrap()
+            .with_progress(ProgressMode::Silent);
+        c.bench_function(
+            &format!("ppo/gbac 3p x 40 iteration (8 x 128, 4 x 4), Catch 210x160, {shards} shards"),
+            |b| {
+                b.iter_custom(|iters| {
+                    timed(&format!("iteration {shards}"), iters, || {
+                        let next = trainer.updates_done() + 1;
+                        trainer.train_until(next).unwrap();
+                        let m = trainer.last_metrics().unwrap();
+                        SPLITS
+                            .lock()
+                            .unwrap()
+                            .push((shards, [m.env_s, m.inference_s, m.update_s]));
+                    })
                 })
-            })
-        },
-    );
+            },
+        );
+    }
     c.final_summary();
-    let rate = support::rate("iteration", 1024);
-    let splits = SPLITS.lock().unwrap();
-    let mean = |k: usize| splits.iter().map(|s| s[k]).sum::<f64>() / splits.len() as f64;
-    let total = mean(0) + mean(1) + mean(2);
     println!(
         "\nGBAC 3p x 40, one PPO iteration on {} (8 envs x 128 steps, 4 x 4):",
         gbac::device::CpuBackend::default()
     );
-    println!("| env-steps/s | env | rollout inference | update |");
-    println!("|---|---|---|---|");
-    println!(
-        "| {} | {:.1} ms ({:.1}%) | {:.0} ms ({:.1}%) | {:.0} ms ({:.1}%) |",
-        support::cell(rate),
-        1e3 * mean(0),
-        100.0 * mean(0) / total,
-        1e3 * mean(1),
-        100.0 * mean(1) / total,
-        1e3 * mean(2),
-        100.0 * mean(2) / total
-    );
+    println!("| update shards | env-steps/s | env | rollout inference | update |");
+    println!("|---|---|---|---|---|");
+    let splits = SPLITS.lock().unwrap();
+    for shards in SHARDS {
+        let rate = support::rate(&format!("iteration {shards}"), 1024);
+        let mine: Vec<[f64; 3]> = splits
+            .iter()
+            .filter(|(s, _)| *s == shards)
+            .map(|(_, v)| *v)
+            .collect();
+        let mean = |k: usize| mine.iter().map(|s| s[k]).sum::<f64>() / mine.len().max(1) as f64;
+        let total = mean(0) + mean(1) + mean(2);
+        println!(
+            "| {shards} | {} | {:.1} ms ({:.1}%) | {:.0} ms ({:.1}%) | {:.0} ms ({:.1}%) |",
+            support::cell(rate),
+            1e3 * mean(0),
+            100.0 * mean(0) / total,
+            1e3 * mean(1),
+            100.0 * mean(1) / total,
+            1e3 * mean(2),
+            100.0 * mean(2) / total
+        );
+    }
 }

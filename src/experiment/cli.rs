@@ -151,6 +151,11 @@ pub struct RunArgs {
     /// Epochs per update.
     #[arg(long)]
     pub update_epochs: Option<usize>,
+    /// Parts each minibatch is split into for the update, each on a thread of its own
+    /// (default 2, both cores; at most one per env sequence). Fixed per run, so results do
+    /// not depend on the machine; 1 is the one-thread update.
+    #[arg(long)]
+    pub update_shards: Option<usize>,
     /// Learning rate of the action, critic and glimpse parameters.
     #[arg(long, allow_negative_numbers = true)]
     pub learning_rate: Option<f64>,
@@ -318,6 +323,7 @@ impl RunArgs {
             num_steps => t.num_steps,
             num_minibatches => t.num_minibatches,
             update_epochs => t.update_epochs,
+            update_shards => t.update_shards,
             learning_rate => t.learning_rate,
             loc_learning_rate => t.loc_learning_rate,
             clip_coef => t.clip_coef,

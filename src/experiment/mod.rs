@@ -805,6 +805,7 @@ pub fn flag_of(field: &str) -> Option<&'static str> {
         "num_steps" => "--num-steps",
         "num_minibatches" => "--num-minibatches",
         "update_epochs" => "--update-epochs",
+        "update_shards" => "--update-shards",
         "learning_rate" => "--learning-rate",
         "loc_learning_rate" => "--loc-learning-rate",
         "clip_coef" => "--clip-coef",

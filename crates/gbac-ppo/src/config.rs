@@ -66,6 +66,18 @@ pub struct TrainConfig {
     pub normalize_observations: bool,
     /// Quirks of the paper's code, all off by default (spec §5).
     pub quirks: Quirks,
+    /// Parts each minibatch's sequences are split into for the update, each part's forward
+    /// and backward on a thread of its own, their gradients summed before the clip and the
+    /// Adam step (at most one part per sequence). Fixed by the configuration, not by the
+    /// machine, so a run's numbers do not depend on its cores or its load; different
+    /// values differ only in float summation order. 2 (both cores of a small machine) in
+    /// the paper's settings; runs saved before it existed read 1.
+    #[serde(default = "one")]
+    pub update_shards: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// The paper code's behaviours that gbac does not follow by default, each reproducible.
@@ -109,6 +121,7 @@ impl TrainConfig {
             seed: 1,
             normalize_observations: false,
             quirks: Quirks::default(),
+            update_shards: 2,
         }
     }
 
@@ -189,6 +202,12 @@ impl TrainConfig {
     /// config.num_minibatches = 3;
     /// let err = config.validate().unwrap_err().to_string();
     /// assert!(err.contains("num_envs (8) must be a multiple of num_minibatches (3)"), "{err}");
+    ///
+    /// // A budget below one rollout (8 x 128) is refused rather than rounded up 500-fold.
+    /// let mut config = gbac_ppo::TrainConfig::atari();
+    /// config.total_timesteps = 2;
+    /// let err = config.validate().unwrap_err().to_string();
+    /// assert!(err.contains("the smallest budget: give total_timesteps of at least 1024"), "{err}");
     /// ```
     pub fn validate(&self) -> Result<(), PpoError> {
         let bad = |msg: String| Err(PpoError::Config(msg));
@@ -197,6 +216,7 @@ impl TrainConfig {
             ("num_steps", self.num_steps),
             ("num_minibatches", self.num_minibatches),
             ("update_epochs", self.update_epochs),
+            ("update_shards", self.update_shards),
         ] {
             if v == 0 {
                 return bad(format!("{name} must be positive, got 0"));
@@ -217,6 +237,20 @@ impl TrainConfig {
         }
         if self.total_timesteps == 0 {
             return bad("total_timesteps must be positive, got 0".into());
+        }
+        // Rounding up to whole rollouts is fine within one rollout; a budget below one would
+        // train up to num_envs * num_steps times what was asked.
+        if self.total_timesteps < self.batch_size() as u64 {
+            return bad(format!(
+                "total_timesteps ({}) is less than one rollout of num_envs ({}) x num_steps ({}) \
+                 = {} steps, the smallest budget: give total_timesteps of at least {}, or fewer \
+                 num_envs or num_steps",
+                self.total_timesteps,
+                self.num_envs,
+                self.num_steps,
+                self.batch_size(),
+                self.batch_size()
+            ));
         }
         for (name, v) in [("gamma", self.gamma), ("gae_lambda", self.gae_lambda)] {
             if !(0.0..=1.0).contains(&v) {

@@ -5,7 +5,7 @@
 
 use burn::module::ParamId;
 use burn::optim::ModuleOptimizer;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
 use gbac_networks::{Agent, Evaluation};
 use rand::Rng;
@@ -27,13 +27,11 @@ pub struct Optimizers {
 }
 
 impl Optimizers {
-    /// Two Adams with `config.adam_eps`, the second over `model`'s location parameters.
+    /// Two Adams with `config.adam_eps`, the second over `model`'s location parameters
+    /// (burn's Adam, stepped in one pass per parameter on burn-flex:
+    /// [`gbac_networks::fused::adam`]).
     pub fn new<A: Agent>(model: &A, config: &TrainConfig) -> Self {
-        let adam = || {
-            AdamConfig::new()
-                .with_epsilon(config.adam_eps as f32)
-                .init()
-        };
+        let adam = || gbac_networks::fused::adam(config.adam_eps as f32);
         Self {
             main: adam(),
             location: adam(),
@@ -41,7 +39,7 @@ impl Optimizers {
         }
     }
 
-    /// One step: clip the global norm, then each optimiser on its parameters.
+    /// One step on `loss`: its gradients, then [`apply`](Self::apply).
     /// Returns the model and the norms before clipping: `[global, main, location]`.
     pub fn step<A: Agent>(
         &mut self,
@@ -52,8 +50,23 @@ impl Optimizers {
         max_grad_norm: f64,
     ) -> (A, [f64; 3]) {
         let mut raw = loss.backward();
-        let mut location = GradientsParams::from_params(&mut raw, &model, &self.location_ids);
-        let mut main = GradientsParams::from_module(&mut raw, &model);
+        let location = GradientsParams::from_params(&mut raw, &model, &self.location_ids);
+        let main = GradientsParams::from_module(&mut raw, &model);
+        self.apply(model, main, location, lr, loc_lr, max_grad_norm)
+    }
+
+    /// Clip the global norm of `main` and `location` together, then step each optimiser on
+    /// its parameters (nothing when the norm is not finite).
+    /// Returns the model and the norms before clipping: `[global, main, location]`.
+    pub fn apply<A: Agent>(
+        &mut self,
+        model: A,
+        mut main: GradientsParams,
+        mut location: GradientsParams,
+        lr: f64,
+        loc_lr: f64,
+        max_grad_norm: f64,
+    ) -> (A, [f64; 3]) {
         let (norm, sets) =
             clip_global_grad_norm_per_set(&model, &mut [&mut main, &mut location], max_grad_norm);
         let norms = [norm, sets[0], sets[1]];
@@ -67,6 +80,11 @@ impl Optimizers {
             self.location.step(loc_lr, model, location)
         };
         (model, norms)
+    }
+
+    /// The location network's parameters, which [`Optimizers::location`] steps.
+    pub fn location_ids(&self) -> &[ParamId] {
+        &self.location_ids
     }
 }
 
@@ -134,7 +152,6 @@ fn normalise(values: &[f32]) -> Vec<f32> {
 struct Mask {
     host: Vec<f32>,
     tensor: Tensor<1>,
-    used: usize,
 }
 
 impl Mask {
@@ -142,7 +159,6 @@ impl Mask {
         Self {
             host: host.to_vec(),
             tensor: tensor(host, device),
-            used: host.iter().filter(|&&v| v > 0.0).count(),
         }
     }
 
@@ -150,62 +166,120 @@ impl Mask {
         self.host[i] > 0.0
     }
 
-    /// Mean of `t` over the used samples (0 when there are none).
-    fn mean(&self, t: Tensor<1>) -> Tensor<1> {
-        t.mul(self.tensor.clone())
-            .sum()
-            .div_scalar(self.used.max(1) as f64)
-    }
-
-    fn used_fraction(&self) -> f64 {
-        self.used as f64 / self.host.len().max(1) as f64
+    fn used(&self) -> usize {
+        self.host.iter().filter(|&&v| v > 0.0).count()
     }
 }
 
-/// Mean of `t` over `mask`'s samples, or over all of them.
-fn mean_over(t: Tensor<1>, mask: Option<&Mask>) -> Tensor<1> {
-    match mask {
-        Some(m) => m.mean(t),
-        None => t.mean(),
+/// Sum of `t` over `mask`'s samples (all without one), divided by `count`: a shard's part of
+/// a mean over the whole minibatch, whose count of (used) samples is `count`.
+fn part_of_mean(t: Tensor<1>, mask: Option<&Mask>, count: usize) -> Tensor<1> {
+    let t = match mask {
+        Some(m) => t.mul(m.tensor.clone()),
+        None => t,
+    };
+    t.sum().div_scalar(count.max(1) as f64)
+}
+
+/// Host sums of a ratio's statistics over the samples used: `(r - 1) - ln r` summed, the
+/// clipped ratios counted, and the samples counted. Shards add up; [`Ratios::means`] gives
+/// the approximate KL and the clip fraction.
+#[derive(Debug, Clone, Copy, Default)]
+struct Ratios {
+    kl_sum: f64,
+    clipped: f64,
+    samples: f64,
+}
+
+impl Ratios {
+    fn add(&mut self, other: &Self) {
+        self.kl_sum += other.kl_sum;
+        self.clipped += other.clipped;
+        self.samples += other.samples;
+    }
+
+    /// `(approx_kl, clipfrac)` over the samples counted (zeros when there are none).
+    fn means(&self) -> (f64, f64) {
+        let n = self.samples.max(1.0);
+        (self.kl_sum / n, self.clipped / n)
     }
 }
 
-/// `max(-A r, -A clip(r))`, averaged over the samples `mask` uses (all without one); also
-/// returns host `(approx_kl, clipfrac)` over the same samples.
+/// `max(-A r, -A clip(r))` summed over the samples `mask` uses (all without one) and divided
+/// by `count`, the whole minibatch's number of such samples; also the host [`Ratios`] of the
+/// same samples.
 fn clipped_surrogate(
     logratio: Tensor<1>,
     advantages: &Tensor<1>,
     clip: f64,
     mask: Option<&Mask>,
-) -> (Tensor<1>, f64, f64) {
+    count: usize,
+) -> (Tensor<1>, Ratios) {
     let lr = host(&logratio.clone().detach());
-    let used: Vec<f64> = lr
-        .iter()
-        .enumerate()
-        .filter(|&(i, _)| mask.is_none_or(|m| m.uses(i)))
-        .map(|(_, &l)| f64::from(l))
-        .collect();
-    let n = used.len().max(1) as f64;
-    let kl = used.iter().map(|&l| (l.exp() - 1.0) - l).sum::<f64>() / n;
-    let clipfrac = used
-        .iter()
-        .filter(|&&l| (l.exp() - 1.0).abs() > clip)
-        .count() as f64
-        / n;
+    let mut ratios = Ratios::default();
+    for (i, &l) in lr.iter().enumerate() {
+        if mask.is_none_or(|m| m.uses(i)) {
+            let l = f64::from(l);
+            ratios.kl_sum += (l.exp() - 1.0) - l;
+            ratios.clipped += f64::from(u8::from((l.exp() - 1.0).abs() > clip));
+            ratios.samples += 1.0;
+        }
+    }
     let ratio = logratio.exp();
     let a = ratio.clone().mul(advantages.clone()).neg();
     let b = ratio
         .clamp(1.0 - clip, 1.0 + clip)
         .mul(advantages.clone())
         .neg();
-    (mean_over(a.max_pair(b), mask), kl, clipfrac)
+    (part_of_mean(a.max_pair(b), mask, count), ratios)
 }
 
-/// One minibatch's loss and what it measured on the host.
-struct MinibatchLoss {
-    /// The total loss the optimisers step on.
+/// The whole minibatch's sample counts that each shard's loss divides by, so that the
+/// shards' losses (and gradients) add up to the minibatch's.
+#[derive(Debug, Clone, Copy)]
+struct Counts {
+    /// Samples in the minibatch.
+    samples: usize,
+    /// Samples whose chosen location is glimpsed (the location terms' mean; `samples` when
+    /// every sample counts).
+    location_used: usize,
+}
+
+/// One shard's loss and what it measured on the host.
+struct ShardLoss {
+    /// The shard's part of the minibatch loss the optimisers step on.
     loss: Tensor<1>,
-    stats: MinibatchStats,
+    stats: ShardStats,
+}
+
+/// One shard's host figures; shards add up ([`ShardStats::add`]) to the minibatch's.
+#[derive(Debug, Clone, Copy, Default)]
+struct ShardStats {
+    /// Parts of the minibatch means (already divided by the minibatch's counts).
+    policy_loss: f64,
+    loc_loss: f64,
+    value_loss: f64,
+    action_entropy: f64,
+    loc_entropy: f64,
+    action: Ratios,
+    location: Ratios,
+    /// Samples whose location is glimpsed, and samples with a location.
+    loc_used: f64,
+    loc_samples: f64,
+}
+
+impl ShardStats {
+    fn add(&mut self, o: &Self) {
+        self.policy_loss += o.policy_loss;
+        self.loc_loss += o.loc_loss;
+        self.value_loss += o.value_loss;
+        self.action_entropy += o.action_entropy;
+        self.loc_entropy += o.loc_entropy;
+        self.action.add(&o.action);
+        self.location.add(&o.location);
+        self.loc_used += o.loc_used;
+        self.loc_samples += o.loc_samples;
+    }
 }
 
 /// One minibatch's host figures, summed into [`UpdateStats`].
@@ -223,18 +297,49 @@ struct MinibatchStats {
     loc_used_frac: f64,
 }
 
-/// The location policy's terms: its clipped surrogate (with its KL and clip fraction) and
-/// its entropy, both over the samples whose location is glimpsed.
+impl From<ShardStats> for MinibatchStats {
+    fn from(s: ShardStats) -> Self {
+        let (action_approx_kl, action_clipfrac) = s.action.means();
+        let (loc_approx_kl, loc_clipfrac) = s.location.means();
+        Self {
+            policy_loss: s.policy_loss,
+            loc_loss: s.loc_loss,
+            value_loss: s.value_loss,
+            action_entropy: s.action_entropy,
+            loc_entropy: s.loc_entropy,
+            action_approx_kl,
+            loc_approx_kl,
+            action_clipfrac,
+            loc_clipfrac,
+            loc_used_frac: if s.loc_samples > 0.0 {
+                s.loc_used / s.loc_samples
+            } else {
+                1.0
+            },
+        }
+    }
+}
+
+/// The location policy's terms: its clipped surrogate (with its ratio statistics) and its
+/// entropy, both over the samples whose location is glimpsed.
 struct LocationTerms {
     /// The clipped surrogate, added to the loss.
     surrogate_loss: Option<Tensor<1>>,
     /// `loc_ent_coef` times the entropy, subtracted from the loss.
     entropy_bonus: Option<Tensor<1>>,
     surrogate: f64,
-    approx_kl: f64,
-    clipfrac: f64,
+    ratios: Ratios,
     entropy: f64,
-    used_frac: f64,
+    used: usize,
+    samples: usize,
+}
+
+/// Whether the location terms leave out the samples whose location is never glimpsed.
+fn location_masked(mb: &Minibatch, config: &TrainConfig) -> bool {
+    // A location chosen on an episode's last step is never glimpsed (the next frame starts
+    // an episode, glimpsed at the centre): it leaves the location terms, whose advantage
+    // would be noise for it. The paper code's quirk keeps every sample.
+    !config.quirks.minibatch_mean_location_ratio && !mb.location_mask.is_empty()
 }
 
 fn location_terms(
@@ -242,41 +347,44 @@ fn location_terms(
     eval_entropy: Option<Tensor<1>>,
     mb: &Minibatch,
     adv: &Tensor<1>,
+    counts: Counts,
     config: &TrainConfig,
     device: &Device,
 ) -> LocationTerms {
-    // A location chosen on an episode's last step is never glimpsed (the next frame starts
-    // an episode, glimpsed at the centre): it leaves the location terms, whose advantage
-    // would be noise for it. The paper code's quirk keeps every sample.
     let quirk = config.quirks.minibatch_mean_location_ratio;
-    let mask =
-        (!quirk && !mb.location_mask.is_empty()).then(|| Mask::new(&mb.location_mask, device));
+    let mask = location_masked(mb, config).then(|| Mask::new(&mb.location_mask, device));
     let mut terms = LocationTerms {
         surrogate_loss: None,
         entropy_bonus: None,
         surrogate: 0.0,
-        approx_kl: 0.0,
-        clipfrac: 0.0,
+        ratios: Ratios::default(),
         entropy: 0.0,
-        used_frac: mask.as_ref().map_or(1.0, Mask::used_fraction),
+        used: mask.as_ref().map_or(mb.location_mask.len(), Mask::used),
+        samples: mb.location_mask.len(),
     };
     if let Some(llp) = eval_log_probs {
         let logratio = llp.sub(tensor(&mb.location_log_probs, device));
         let logratio = if quirk {
-            // The paper code's quirk: one ratio per minibatch.
+            // The paper code's quirk: one ratio per minibatch (so the update runs such a
+            // minibatch as one shard: `shards_for`).
             let [n] = logratio.dims();
             logratio.mean().expand([n])
         } else {
             logratio
         };
-        let (loss, kl, clipfrac) =
-            clipped_surrogate(logratio, adv, config.loc_clip_coef, mask.as_ref());
+        let (loss, ratios) = clipped_surrogate(
+            logratio,
+            adv,
+            config.loc_clip_coef,
+            mask.as_ref(),
+            counts.location_used,
+        );
         terms.surrogate = f64::from(loss.clone().into_scalar::<f32>());
-        (terms.approx_kl, terms.clipfrac) = (kl, clipfrac);
+        terms.ratios = ratios;
         terms.surrogate_loss = Some(loss);
     }
     if let Some(h) = eval_entropy {
-        let h = mean_over(h, mask.as_ref());
+        let h = part_of_mean(h, mask.as_ref(), counts.location_used);
         terms.entropy = f64::from(h.clone().into_scalar::<f32>());
         if config.loc_ent_coef > 0.0 {
             terms.entropy_bonus = Some(h.mul_scalar(config.loc_ent_coef));
@@ -286,15 +394,16 @@ fn location_terms(
 }
 
 /// Half the mean squared error of the values, clipped around the old values by
-/// `clip_coef` when `clip_vloss` (CleanRL's).
+/// `clip_coef` when `clip_vloss` (CleanRL's); this shard's part of the minibatch's mean.
 fn value_loss(
     values: Tensor<1>,
     mb: &Minibatch,
+    samples: usize,
     config: &TrainConfig,
     device: &Device,
 ) -> Tensor<1> {
     let returns = tensor(&mb.returns, device);
-    if config.clip_vloss {
+    let squared = if config.clip_vloss {
         let old = tensor(&mb.values, device);
         let unclipped = values.clone().sub(returns.clone()).square();
         let clipped = old
@@ -302,38 +411,41 @@ fn value_loss(
             .add(values.sub(old).clamp(-config.clip_coef, config.clip_coef))
             .sub(returns)
             .square();
-        unclipped.max_pair(clipped).mean().mul_scalar(0.5)
+        unclipped.max_pair(clipped)
     } else {
-        values.sub(returns).square().mean().mul_scalar(0.5)
-    }
+        values.sub(returns).square()
+    };
+    part_of_mean(squared, None, samples).mul_scalar(0.5)
 }
 
-/// The PPO loss of one minibatch evaluated by the model: the action policy's clipped
-/// surrogate, the location policy's terms, the value loss and the action entropy bonus.
-fn minibatch_loss(
+/// One shard's part of the PPO loss of its minibatch, evaluated by the model: the action
+/// policy's clipped surrogate, the location policy's terms, the value loss and the action
+/// entropy bonus, each summed over the shard and divided by the whole minibatch's `counts`
+/// (so a minibatch of one shard is its plain mean). `advantages` are the shard's, already
+/// normalised over the whole minibatch.
+fn shard_loss(
     eval: Evaluation,
     mb: &Minibatch,
+    advantages: &[f32],
+    counts: Counts,
     config: &TrainConfig,
     device: &Device,
-) -> MinibatchLoss {
-    let adv = if config.norm_adv {
-        normalise(&mb.advantages)
-    } else {
-        mb.advantages.clone()
-    };
-    let adv = tensor(&adv, device);
+) -> ShardLoss {
+    let adv = tensor(advantages, device);
     let logratio = eval.action_log_probs.sub(tensor(&mb.log_probs, device));
-    let (pg_loss, kl, clipfrac) = clipped_surrogate(logratio, &adv, config.clip_coef, None);
+    let (pg_loss, action) =
+        clipped_surrogate(logratio, &adv, config.clip_coef, None, counts.samples);
     let loc = location_terms(
         eval.location_log_probs,
         eval.location_entropy,
         mb,
         &adv,
+        counts,
         config,
         device,
     );
-    let value_loss = value_loss(eval.values, mb, config, device);
-    let entropy = eval.action_entropy.mean();
+    let value_loss = value_loss(eval.values, mb, counts.samples, config, device);
+    let entropy = part_of_mean(eval.action_entropy, None, counts.samples);
     let mut loss = pg_loss.clone();
     if let Some(loc_loss) = loc.surrogate_loss {
         loss = loss.add(loc_loss);
@@ -344,21 +456,195 @@ fn minibatch_loss(
     let loss = loss
         .add(value_loss.clone().mul_scalar(config.vf_coef))
         .sub(entropy.clone().mul_scalar(config.ent_coef));
-    MinibatchLoss {
+    ShardLoss {
         loss,
-        stats: MinibatchStats {
+        stats: ShardStats {
             policy_loss: f64::from(pg_loss.into_scalar::<f32>()),
             loc_loss: loc.surrogate,
             value_loss: f64::from(value_loss.into_scalar::<f32>()),
             action_entropy: f64::from(entropy.into_scalar::<f32>()),
             loc_entropy: loc.entropy,
-            action_approx_kl: kl,
-            loc_approx_kl: loc.approx_kl,
-            action_clipfrac: clipfrac,
-            loc_clipfrac: loc.clipfrac,
-            loc_used_frac: loc.used_frac,
+            action,
+            location: loc.ratios,
+            loc_used: loc.used as f64,
+            loc_samples: loc.samples as f64,
         },
     }
+}
+
+/// A shard's loss, its value on the host, and its gradients split into the main and the
+/// location parameters'.
+struct ShardGrads {
+    loss: f64,
+    stats: ShardStats,
+    main: GradientsParams,
+    location: GradientsParams,
+}
+
+/// Forward and backward of one shard on `model` (a replica of its own when the shard runs on
+/// another thread).
+fn shard_grads<A: Agent>(
+    model: &A,
+    mb: &Minibatch,
+    advantages: &[f32],
+    counts: Counts,
+    location_ids: &[ParamId],
+    config: &TrainConfig,
+    device: &Device,
+) -> Result<ShardGrads, PpoError> {
+    let ShardLoss { loss, stats } = shard_loss(
+        model.evaluate(&mb.batch())?,
+        mb,
+        advantages,
+        counts,
+        config,
+        device,
+    );
+    let value = f64::from(loss.clone().into_scalar::<f32>());
+    let mut raw = loss.backward();
+    let location = GradientsParams::from_params(&mut raw, model, location_ids);
+    let main = GradientsParams::from_module(&mut raw, model);
+    Ok(ShardGrads {
+        loss: value,
+        stats,
+        main,
+        location,
+    })
+}
+
+/// How many shards a minibatch of `sequences` runs as: `config.update_shards`, at most one
+/// per sequence, and one when the paper code's per-minibatch location ratio needs the whole
+/// minibatch at once.
+fn shards_for(sequences: usize, config: &TrainConfig) -> usize {
+    if config.quirks.minibatch_mean_location_ratio {
+        1
+    } else {
+        config.update_shards.clamp(1, sequences.max(1))
+    }
+}
+
+/// The sequences of a minibatch in `shards` contiguous parts, as equal as they go.
+fn split(seqs: &[usize], shards: usize) -> Vec<&[usize]> {
+    let (per, extra) = (seqs.len() / shards, seqs.len() % shards);
+    let mut parts = Vec::with_capacity(shards);
+    let mut at = 0;
+    for i in 0..shards {
+        let len = per + usize::from(i < extra);
+        parts.push(&seqs[at..at + len]);
+        at += len;
+    }
+    parts
+}
+
+/// One minibatch's loss and gradients, its sequences split into shards: shard 0 on the
+/// calling thread, each other shard on a scoped thread of its own with a replica of the
+/// model (`fork`: same parameters, a graph of its own). Each shard's loss is its part of
+/// the minibatch's (the minibatch's advantage normalisation and sample counts), so the
+/// summed gradients equal the one-shard gradients up to float summation order. The split
+/// is fixed by the minibatch, so a run's numbers do not depend on the machine's load or
+/// its cores.
+fn minibatch_grads<A: Agent>(
+    model: &A,
+    rollout: &Rollout,
+    seqs: &[usize],
+    location_ids: &[ParamId],
+    config: &TrainConfig,
+    device: &Device,
+) -> Result<ShardGrads, PpoError> {
+    let shards = shards_for(seqs.len(), config);
+    let parts: Vec<Minibatch> = split(seqs, shards)
+        .into_iter()
+        .map(|part| rollout.minibatch(part))
+        .collect();
+    let all_adv: Vec<f32> = parts
+        .iter()
+        .flat_map(|mb| mb.advantages.iter().copied())
+        .collect();
+    let adv = if config.norm_adv {
+        normalise(&all_adv)
+    } else {
+        all_adv
+    };
+    let samples = adv.len();
+    let location_used = if parts.iter().any(|mb| location_masked(mb, config)) {
+        parts
+            .iter()
+            .map(|mb| mb.location_mask.iter().filter(|&&v| v > 0.0).count())
+            .sum()
+    } else {
+        samples
+    };
+    let counts = Counts {
+        samples,
+        location_used,
+    };
+    let mut adv_parts = Vec::with_capacity(shards);
+    let mut at = 0;
+    for mb in &parts {
+        adv_parts.push(&adv[at..at + mb.advantages.len()]);
+        at += mb.advantages.len();
+    }
+    if shards == 1 {
+        return shard_grads(
+            model,
+            &parts[0],
+            adv_parts[0],
+            counts,
+            location_ids,
+            config,
+            device,
+        );
+    }
+    let mut parts = parts.into_iter();
+    let first = parts.next().expect("at least one shard");
+    let results: Vec<Result<ShardGrads, PpoError>> = std::thread::scope(|s| {
+        let others: Vec<_> = parts
+            .zip(&adv_parts[1..])
+            .map(|(mb, adv)| {
+                let replica = model.clone().fork(device);
+                s.spawn(move || {
+                    gbac_networks::fused::one_thread(|| {
+                        shard_grads(&replica, &mb, adv, counts, location_ids, config, device)
+                    })
+                })
+            })
+            .collect();
+        let mut results = vec![gbac_networks::fused::one_thread(|| {
+            shard_grads(
+                model,
+                &first,
+                adv_parts[0],
+                counts,
+                location_ids,
+                config,
+                device,
+            )
+        })];
+        results.extend(
+            others
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))),
+        );
+        results
+    });
+    let mut results = results.into_iter();
+    let mut total = results.next().expect("at least one shard")?;
+    let (mut main, mut location) = (
+        GradientsAccumulator::<A>::new(),
+        GradientsAccumulator::<A>::new(),
+    );
+    main.accumulate(model, total.main);
+    location.accumulate(model, total.location);
+    for r in results {
+        let r = r?;
+        total.loss += r.loss;
+        total.stats.add(&r.stats);
+        main.accumulate(model, r.main);
+        location.accumulate(model, r.location);
+    }
+    total.main = main.grads();
+    total.location = location.grads();
+    Ok(total)
 }
 
 impl UpdateStats {
@@ -433,18 +719,26 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
         envs.shuffle(rng);
         let (mut epoch_kl, mut epoch_mbs) = (0.0, 0.0);
         for chunk in envs.chunks(per) {
-            let mb = rollout.minibatch(chunk);
-            let MinibatchLoss {
+            let ShardGrads {
                 loss,
-                stats: mb_stats,
-            } = minibatch_loss(model.evaluate(&mb.batch())?, &mb, config, &device);
-            let loss_v = f64::from(loss.clone().into_scalar::<f32>());
-            if !loss_v.is_finite() {
-                return Err(non_finite("the PPO loss", loss_v));
+                stats: shard_stats,
+                main,
+                location,
+            } = minibatch_grads(
+                &model,
+                rollout,
+                chunk,
+                &optimizers.location_ids,
+                config,
+                &device,
+            )?;
+            if !loss.is_finite() {
+                return Err(non_finite("the PPO loss", loss));
             }
-            let (m, norms) = optimizers.step(
+            let (m, norms) = optimizers.apply(
                 model,
-                loss,
+                main,
+                location,
                 config.learning_rate * lr_frac,
                 config.loc_learning_rate * lr_frac,
                 config.max_grad_norm,
@@ -453,6 +747,7 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
             if !norms[0].is_finite() {
                 return Err(non_finite("the gradient norm", norms[0]));
             }
+            let mb_stats = MinibatchStats::from(shard_stats);
             stats.add(&mb_stats, norms);
             count += 1.0;
             epoch_kl += mb_stats.action_approx_kl;
@@ -488,10 +783,11 @@ mod tests {
         // max(-A r, -A clip) = max(0.6065, 0.8) = 0.8).
         let logratio = tensor(&[0.5, -0.5], &device);
         let adv = tensor(&[1.0, -1.0], &device);
-        let (loss, kl, clipfrac) = clipped_surrogate(logratio, &adv, 0.2, None);
+        let (loss, ratios) = clipped_surrogate(logratio, &adv, 0.2, None, 2);
         let l: f32 = loss.into_scalar();
         let want = (-(1.2f64) + 0.8) / 2.0;
         assert!((f64::from(l) - want).abs() < 1e-6, "{l} vs {want}");
+        let (kl, clipfrac) = ratios.means();
         assert_eq!(clipfrac, 1.0);
         let want_kl = ((0.5f64.exp() - 1.0 - 0.5) + ((-0.5f64).exp() - 1.0 + 0.5)) / 2.0;
         assert!((kl - want_kl).abs() < 1e-6);
@@ -504,17 +800,68 @@ mod tests {
         let logratio = tensor(&[0.0, 0.0, 0.0, 0.0], &device);
         let adv = tensor(&[1.0, 2.0, 3.0, 4.0], &device);
         let mask = Mask::new(&[1.0, 0.0, 1.0, 0.0], &device);
-        assert_eq!(mask.used_fraction(), 0.5);
-        let (loss, kl, clipfrac) = clipped_surrogate(logratio.clone(), &adv, 0.2, Some(&mask));
+        assert_eq!(mask.used(), 2);
+        let (loss, ratios) = clipped_surrogate(logratio.clone(), &adv, 0.2, Some(&mask), 2);
         assert_eq!(loss.into_scalar::<f32>(), -2.0);
-        assert_eq!((kl, clipfrac), (0.0, 0.0));
+        assert_eq!(ratios.means(), (0.0, 0.0));
         // The statistics count the used samples only: one clipped ratio of two used.
         let mixed = tensor(&[0.5, 0.0, 0.0, 0.5], &device);
-        let (_, _, clipfrac) = clipped_surrogate(mixed, &adv, 0.2, Some(&mask));
-        assert_eq!(clipfrac, 0.5);
+        let (_, ratios) = clipped_surrogate(mixed, &adv, 0.2, Some(&mask), 2);
+        assert_eq!(ratios.means().1, 0.5);
         // Nothing used: a zero loss, not a NaN.
         let none = Mask::new(&[0.0; 4], &device);
-        let (loss, _, _) = clipped_surrogate(logratio, &adv, 0.2, Some(&none));
+        let (loss, _) = clipped_surrogate(logratio, &adv, 0.2, Some(&none), 0);
         assert_eq!(loss.into_scalar::<f32>(), 0.0);
+    }
+
+    #[test]
+    fn two_shards_parts_of_a_mean_add_up_to_the_whole_mean() {
+        let device = Device::flex();
+        // Samples 0..4 with mask [1, 0, 1, 1] over the minibatch: 3 used. Split [0, 1] | [2, 3].
+        let lr = [0.3f32, -0.1, 0.05, -0.4];
+        let adv = [1.0f32, -2.0, 0.5, 1.5];
+        let mask = [1.0f32, 0.0, 1.0, 1.0];
+        let whole = clipped_surrogate(
+            tensor(&lr, &device),
+            &tensor(&adv, &device),
+            0.2,
+            Some(&Mask::new(&mask, &device)),
+            3,
+        );
+        let part = |r: std::ops::Range<usize>| {
+            clipped_surrogate(
+                tensor(&lr[r.clone()], &device),
+                &tensor(&adv[r.clone()], &device),
+                0.2,
+                Some(&Mask::new(&mask[r], &device)),
+                3,
+            )
+        };
+        let (a, b) = (part(0..2), part(2..4));
+        let sum = a.0.into_scalar::<f32>() + b.0.into_scalar::<f32>();
+        approx::assert_relative_eq!(sum, whole.0.into_scalar::<f32>(), max_relative = 1e-6);
+        let mut ratios = a.1;
+        ratios.add(&b.1);
+        let (kl, clip) = ratios.means();
+        let (wkl, wclip) = whole.1.means();
+        approx::assert_relative_eq!(kl, wkl, max_relative = 1e-12);
+        assert_eq!(clip, wclip);
+    }
+
+    #[test]
+    fn minibatches_split_into_contiguous_near_equal_shards() {
+        let seqs = [4, 1, 7, 2, 0];
+        assert_eq!(split(&seqs, 2), vec![&[4, 1, 7][..], &[2, 0][..]]);
+        assert_eq!(split(&seqs, 1), vec![&seqs[..]]);
+        let mut config = TrainConfig::atari();
+        config.update_shards = 2;
+        assert_eq!(shards_for(2, &config), 2);
+        assert_eq!(shards_for(1, &config), 1, "one sequence cannot be split");
+        config.quirks.minibatch_mean_location_ratio = true;
+        assert_eq!(
+            shards_for(2, &config),
+            1,
+            "the quirk's ratio needs the whole minibatch"
+        );
     }
 }

@@ -293,3 +293,75 @@ fn the_update_reports_each_groups_gradient_norm() {
         s.grad_norm
     );
 }
+
+/// Every float parameter of `model`, in visiting order.
+fn parameters<M: Module>(model: &M) -> Vec<f32> {
+    struct Collect(Vec<f32>);
+    impl burn::module::ModuleVisitor for Collect {
+        fn visit_float<const D: usize>(
+            &mut self,
+            param: &burn::module::Param<burn::tensor::Tensor<D>>,
+        ) {
+            let values: Vec<f32> = param.val().into_data().try_into_vec().unwrap();
+            self.0.extend(values);
+        }
+    }
+    let mut c = Collect(Vec::new());
+    model.visit(&mut c);
+    c.0
+}
+
+/// One update of `m` on `r` with the minibatch split into `shards`.
+fn update_with_shards(m: &Gbac, r: &Rollout, shards: usize) -> (Vec<f32>, gbac_ppo::UpdateStats) {
+    let mut cfg = config();
+    cfg.num_minibatches = 1; // 4 sequences per minibatch
+    cfg.update_shards = shards;
+    let mut opt = Optimizers::new(m, &cfg);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+    let (next, stats) = ppo_update(m.clone(), &mut opt, r, &cfg, 1.0, 1, &mut rng).unwrap();
+    (parameters(&next), stats)
+}
+
+#[test]
+fn a_minibatch_split_across_threads_updates_as_one_thread_does() {
+    let device = Device::flex().autodiff();
+    let m = model(&device);
+    let r = rollout_in_chunks(&m, 4, 16, 2);
+    let (one, s1) = update_with_shards(&m, &r, 1);
+    for shards in [2, 3] {
+        let (split, s) = update_with_shards(&m, &r, shards);
+        let worst = one
+            .iter()
+            .zip(&split)
+            .map(|(a, b)| (a - b).abs() / a.abs().max(1e-2))
+            .fold(0.0f32, f32::max);
+        assert!(
+            worst < 1e-4,
+            "{shards} shards: parameters differ by {worst} (relative)"
+        );
+        for (name, a, b) in [
+            ("policy_loss", s1.policy_loss, s.policy_loss),
+            ("loc_loss", s1.loc_loss, s.loc_loss),
+            ("value_loss", s1.value_loss, s.value_loss),
+            ("action_entropy", s1.action_entropy, s.action_entropy),
+            ("loc_entropy", s1.loc_entropy, s.loc_entropy),
+            ("action_approx_kl", s1.action_approx_kl, s.action_approx_kl),
+            ("grad_norm", s1.grad_norm, s.grad_norm),
+            ("loc_used_frac", s1.loc_used_frac, s.loc_used_frac),
+        ] {
+            assert!(
+                (a - b).abs() <= 1e-4 * a.abs().max(1e-3),
+                "{shards} shards: {name} {a} vs {b}"
+            );
+        }
+        assert_eq!(
+            (s1.action_clipfrac, s1.epochs),
+            (s.action_clipfrac, s.epochs)
+        );
+    }
+    // The split is fixed by the minibatch: the same shards give the same bits every time.
+    assert_eq!(
+        update_with_shards(&m, &r, 2).0,
+        update_with_shards(&m, &r, 2).0
+    );
+}
