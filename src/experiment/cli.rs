@@ -502,14 +502,23 @@ fn summary(exp: &Experiment) -> Result<()> {
 
 /// Trains and tests (a resumed `exp` is the run's own, from [`RunArgs::resumed`]).
 fn train_and_test(exp: &Experiment, dir: &Path, resume: bool, options: RunOptions) -> Result<()> {
+    // One lock for training and the test after it: no other process slips in between.
+    let _lock = gbac_ppo::RunLock::acquire(dir)?;
     let summary = exp.train_with(dir, resume, options).map_err(|e| {
         // Whatever stopped the run, say where its work is kept and how to go on; not where
-        // the checkpoint itself is the trouble, or where the message says it already.
+        // a checkpoint could not be read (the hint reads it too), or where the message
+        // says it already.
         let text = e.to_string();
+        let unreadable = text.contains(".ckpt") && !text.contains("writing checkpoint");
         match resume_hint(dir) {
-            Some(hint) if !text.contains("--resume") && !text.contains(".ckpt") => {
+            Some(hint) if !text.contains("--resume") && !unreadable => {
                 format!("{text}\n{hint}").into()
             }
+            None if text.contains("writing checkpoint") => format!(
+                "{text}\nnothing to resume yet: free space (or fix the permissions), then run \
+                 the same command again to start over"
+            )
+            .into(),
             _ => e,
         }
     })?;
@@ -591,6 +600,10 @@ fn run_and_report(
     root: &Path,
 ) -> Result<()> {
     run_all(runs, parallel, resume, options, root)?;
+    if super::stopped_by_signal().is_some() {
+        // Stopped: the runs so far keep their checkpoints; no report is drawn.
+        return Ok(());
+    }
     let dirs: Vec<PathBuf> = runs.iter().map(|r| r.dir.clone()).collect();
     report(&dirs, &root.join("report"))
 }
@@ -614,6 +627,10 @@ fn run_all(
                 resume && dir.join(super::EXPERIMENT_FILE).is_file(),
                 options,
             )?;
+            if super::stopped_by_signal().is_some() {
+                // A signal stopped this run: the next one does not start.
+                return Ok(());
+            }
         }
         return Ok(());
     }

@@ -52,6 +52,8 @@ pub(super) fn evaluate_watched(
         .into());
     }
     let (path, name) = checkpoint_to_test(dir)?;
+    // It writes results.json and the pictures: one writer at a time (readers never lock).
+    let _lock = gbac_ppo::RunLock::acquire(dir)?;
     let run = RunDir::new(dir);
     let checkpoint = Checkpoint::load(&path)?;
     let meta = checkpoint.meta;

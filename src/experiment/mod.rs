@@ -708,6 +708,9 @@ impl Experiment {
         options: RunOptions,
     ) -> Result<TrainSummary> {
         self.validate()?;
+        // Held from before the directory is looked at (a dead-end restart removes logs)
+        // until training ends: a second process on it is refused, naming this one.
+        let _lock = gbac_ppo::RunLock::acquire(dir)?;
         let resume = self.prepare_run_dir(dir, resume)?;
         self.announce_rounding();
         struct Train<'a> {

@@ -120,11 +120,10 @@ impl Checkpoint {
             path.file_name()
                 .map_or("checkpoint".into(), |n| n.to_string_lossy())
         ));
-        {
-            let mut f = File::create(&tmp).map_err(PpoError::io(&tmp))?;
-            let mut write = |b: &[u8]| f.write_all(b).map_err(PpoError::io(&tmp));
-            write(MAGIC)?;
-            write(&VERSION.to_le_bytes())?;
+        let written = (|| -> std::io::Result<()> {
+            let mut f = File::create(&tmp)?;
+            f.write_all(MAGIC)?;
+            f.write_all(&VERSION.to_le_bytes())?;
             for part in [
                 &meta,
                 &self.model,
@@ -133,13 +132,28 @@ impl Checkpoint {
                 &self.env_state,
                 &self.rollout_state,
             ] {
-                write(&(part.len() as u64).to_le_bytes())?;
-                write(part)?;
-                write(&crc32fast::hash(part).to_le_bytes())?;
+                f.write_all(&(part.len() as u64).to_le_bytes())?;
+                f.write_all(part)?;
+                f.write_all(&crc32fast::hash(part).to_le_bytes())?;
             }
-            f.sync_all().map_err(PpoError::io(&tmp))?;
+            f.sync_all()?;
+            drop(f);
+            fs::rename(&tmp, path)
+        })();
+        if let Err(source) = written {
+            // Nothing half-written stays behind to hold the space; the previous checkpoint
+            // (renamed into place whole) is untouched.
+            let _ = fs::remove_file(&tmp);
+            return Err(PpoError::CheckpointWrite {
+                path: path.to_path_buf(),
+                source,
+                kept: if path.is_file() {
+                    "is unchanged: it is the last good checkpoint"
+                } else {
+                    "was never written: no checkpoint exists yet"
+                },
+            });
         }
-        fs::rename(&tmp, path).map_err(PpoError::io(path))?;
         if let Ok(d) = File::open(dir) {
             let _ = d.sync_all();
         }

@@ -34,6 +34,30 @@ pub enum PpoError {
         #[source]
         source: std::io::Error,
     },
+    /// Another process is writing the run directory (it holds its lock, [`crate::RunLock`]).
+    #[error(
+        "{dir} is in use by {holder}: another trainer, resume or test writes it. Wait for that one to end (or stop it), or choose another run directory (--run-dir)"
+    )]
+    RunDirInUse {
+        /// The run directory.
+        dir: std::path::PathBuf,
+        /// Who holds it: its process id and command, as its lock file says.
+        holder: String,
+    },
+    /// A checkpoint could not be written (disk full, permissions); the previous one at
+    /// `path`, if any, is whole, and the partial temp file was removed.
+    #[error(
+        "writing checkpoint {path} failed: {source}; the partial file was removed and {path} {kept}"
+    )]
+    CheckpointWrite {
+        /// The checkpoint that was being written.
+        path: std::path::PathBuf,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+        /// What is left at `path`.
+        kept: &'static str,
+    },
     /// A checkpoint could not be read.
     #[error("checkpoint {path}: {reason}")]
     Checkpoint {

@@ -30,6 +30,7 @@ mod config;
 mod error;
 mod gae;
 pub mod grads;
+mod lock;
 mod metrics;
 mod rollout;
 mod stepping;
@@ -41,6 +42,7 @@ pub use checkpoint::{Checkpoint, CheckpointMeta, RolloutState, load_model_bytes,
 pub use config::{Quirks, TrainConfig};
 pub use error::PpoError;
 pub use gae::gae;
+pub use lock::{LOCK_FILE, RunLock};
 pub use metrics::{EpisodeRecord, Metrics, explained_variance, read_json_lines};
 pub use rollout::{Minibatch, Rollout};
 pub use stepping::{Acted, EnvStep, Observer, act_and_step};

@@ -18,6 +18,7 @@ use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 
 use crate::checkpoint::{Checkpoint, CheckpointMeta, RolloutState, load_model_bytes, model_bytes};
+use crate::lock::RunLock;
 use crate::metrics::{
     EpisodeRecord, JsonLines, Metrics, cut_back, explained_variance, location_moments,
 };
@@ -256,6 +257,8 @@ pub struct Trainer<A: Agent + Clone, V: VecEnv> {
     events: Option<EventWriter>,
     /// For a resumed trainer: whether the envs and the rollout position were restored.
     resumed_exactly: Option<bool>,
+    /// The run directory's lock, held while this trainer may write it.
+    lock: Option<RunLock>,
 }
 
 /// A measurement of each rollout, written under `probe` in `metrics.jsonl` (see
@@ -378,6 +381,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             progress: ProgressMode::Auto,
             checkpoint_every: CheckpointEvery::default(),
             resumed_exactly: None,
+            lock: None,
             pending_best: None,
             best_written: None,
             last_metrics: None,
@@ -389,11 +393,15 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
     /// `episodes.jsonl`, `latest.ckpt`, `best.ckpt` and a TensorBoard event file
     /// (`events.out.tfevents.*.gbac`, unless [`with_tensorboard`](Self::with_tensorboard)
     /// turns it off).
+    ///
+    /// The directory is locked for this process ([`RunLock`]) while the trainer lives: a
+    /// trainer of another process on it is refused ([`PpoError::RunDirInUse`]).
     pub fn with_run_dir(mut self, dir: impl AsRef<Path>) -> Result<Self, PpoError> {
         let run = RunDir {
             root: dir.as_ref().to_path_buf(),
         };
-        std::fs::create_dir_all(run.root()).map_err(PpoError::io(run.root()))?;
+        let lock = RunLock::acquire(run.root())?;
+        self.lock = Some(lock);
         write_config(&run, &self.config)?;
         let metrics = JsonLines::append(&run.metrics())?;
         let episodes = JsonLines::append(&run.episodes())?;
@@ -412,6 +420,8 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         let run = RunDir {
             root: dir.as_ref().to_path_buf(),
         };
+        // Before anything is read or cut back: another process may be writing it.
+        let _lock = RunLock::acquire(run.root())?;
         let ckpt = Checkpoint::load(&run.latest())?;
         let bad = |reason: String| PpoError::Checkpoint {
             path: run.latest(),
@@ -651,6 +661,9 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                 last_save = Instant::now();
             }
         }
+        // A stop request that came during the last update still stops the run: what follows
+        // training (its test episodes, pictures) does not start.
+        interrupted |= self.stop.load(Ordering::SeqCst);
         // A stop request ends the loop before the next update: save where it stopped, unless
         // that update's checkpoint is already written.
         if interrupted && saved != Some(self.update) {

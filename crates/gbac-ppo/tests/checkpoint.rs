@@ -191,3 +191,38 @@ fn version_2_files_still_load() {
     let e = message(Checkpoint::load(&path).err().unwrap());
     assert!(e.contains("format version 9"), "{e}");
 }
+
+/// A write that fails part way (here the temp file is a link to `/dev/full`, which refuses
+/// every write with "no space left on device", as a full disk does) leaves the previous
+/// checkpoint whole, removes the partial file and says which checkpoint is the last good one.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_failed_write_removes_its_temp_file_and_keeps_the_last_good_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("latest.ckpt");
+    let tmp = dir.path().join(".latest.ckpt.tmp");
+    // No checkpoint yet: the message says so.
+    std::os::unix::fs::symlink("/dev/full", &tmp).unwrap();
+    let first = message(checkpoint().save(&path).unwrap_err());
+    assert!(first.contains("No space left on device"), "{first}");
+    assert!(first.contains("no checkpoint exists yet"), "{first}");
+    assert!(!tmp.exists() && std::fs::symlink_metadata(&tmp).is_err());
+    // A good one, then a failed one: the good one stays and is named.
+    checkpoint().save(&path).unwrap();
+    let good = std::fs::read(&path).unwrap();
+    std::os::unix::fs::symlink("/dev/full", &tmp).unwrap();
+    let mut newer = checkpoint();
+    newer.meta.update += 1;
+    newer.meta.global_step += 16;
+    let err = message(newer.save(&path).unwrap_err());
+    assert!(
+        err.contains("latest.ckpt is unchanged: it is the last good checkpoint"),
+        "{err}"
+    );
+    assert!(
+        std::fs::symlink_metadata(&tmp).is_err(),
+        "the temp file stayed"
+    );
+    assert_eq!(std::fs::read(&path).unwrap(), good);
+    assert_eq!(Checkpoint::load(&path).unwrap().meta.update, 157);
+}
