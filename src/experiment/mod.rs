@@ -92,15 +92,22 @@ impl Game {
     /// The paper's PPO settings for the game (Catch: the test suite's).
     pub fn train_config(self) -> TrainConfig {
         match self {
+            // The update on both cores (`update_shards`); the native tasks' small runs keep
+            // the one-thread update, so their results equal earlier versions'.
             Self::Pong => TrainConfig {
                 total_timesteps: 15_000_000,
+                update_shards: 2,
                 ..TrainConfig::atari()
             },
             Self::SpaceInvaders => TrainConfig {
                 total_timesteps: 20_000_000,
+                update_shards: 2,
                 ..TrainConfig::atari()
             },
-            Self::CarRacing => TrainConfig::car_racing(),
+            Self::CarRacing => TrainConfig {
+                update_shards: 2,
+                ..TrainConfig::car_racing()
+            },
             Self::Catch => TrainConfig {
                 num_envs: 8,
                 num_steps: 32,

@@ -70,8 +70,9 @@ pub struct TrainConfig {
     /// and backward on a thread of its own, their gradients summed before the clip and the
     /// Adam step (at most one part per sequence). Fixed by the configuration, not by the
     /// machine, so a run's numbers do not depend on its cores or its load; different
-    /// values differ only in float summation order. 2 (both cores of a small machine) in
-    /// the paper's settings; runs saved before it existed read 1.
+    /// values differ only in float summation order (which a long run amplifies into another
+    /// trajectory). 1 here, so results equal earlier versions'; the examples' Atari and
+    /// CarRacing runs use 2 (both cores of a small machine).
     #[serde(default = "one")]
     pub update_shards: usize,
 }
@@ -121,7 +122,7 @@ impl TrainConfig {
             seed: 1,
             normalize_observations: false,
             quirks: Quirks::default(),
-            update_shards: 2,
+            update_shards: 1,
         }
     }
 

@@ -28,16 +28,10 @@ fn sum_squares<M: Module>(module: &M, grads: &GradientsParams) -> f64 {
     struct SumSquares<'a> {
         grads: &'a GradientsParams,
         total: Option<Tensor<1>>,
-        host: f64,
     }
     impl ModuleVisitor for SumSquares<'_> {
         fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
             if let Some(g) = self.grads.get::<D>(param.id) {
-                // One host pass where the backend allows it (burn-flex), tensor ops elsewhere.
-                if let Some(s) = gbac_networks::fused::sum_squares(&g) {
-                    self.host += s;
-                    return;
-                }
                 let s = g.square().sum();
                 self.total = Some(match self.total.take() {
                     Some(t) => t.add(s),
@@ -46,13 +40,9 @@ fn sum_squares<M: Module>(module: &M, grads: &GradientsParams) -> f64 {
             }
         }
     }
-    let mut v = SumSquares {
-        grads,
-        total: None,
-        host: 0.0,
-    };
+    let mut v = SumSquares { grads, total: None };
     module.visit(&mut v);
-    v.host + v.total.map_or(0.0, |t| f64::from(t.into_scalar::<f32>()))
+    v.total.map_or(0.0, |t| f64::from(t.into_scalar::<f32>()))
 }
 
 /// Scale every gradient of `module` by `factor`.

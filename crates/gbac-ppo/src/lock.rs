@@ -37,7 +37,8 @@ impl Drop for Held {
     }
 }
 
-/// A held run-directory lock (see the [module docs](self)). Clones share it.
+/// A held run-directory lock: an OS file lock on `<run dir>/.gbac.lock` that goes with the
+/// process (a `kill -9` leaves none), shared within the process. Clones share it.
 ///
 /// ```
 /// let dir = tempfile::tempdir()?;

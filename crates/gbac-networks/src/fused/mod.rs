@@ -189,48 +189,6 @@ pub fn adam(epsilon: f32) -> burn::optim::ModuleOptimizer {
     }
 }
 
-/// The sum of the squares of `t`'s values, accumulated in `f64` on the host, when `t` is an
-/// `f32` burn-flex tensor (without autodiff) and fused ops are enabled; `None` otherwise (use
-/// tensor ops then). One pass instead of a square, a sum and a read-back per tensor.
-///
-/// ```
-/// use burn::tensor::{Device, Tensor};
-///
-/// let t = Tensor::<1>::from_floats([3.0, 4.0], &Device::flex());
-/// if let Some(s) = gbac_networks::fused::sum_squares(&t) {
-///     assert_eq!(s, 25.0);
-/// }
-/// ```
-pub fn sum_squares<const D: usize>(t: &burn::tensor::Tensor<D>) -> Option<f64> {
-    #[cfg(feature = "flex")]
-    {
-        if !enabled() {
-            return None;
-        }
-        let p = contiguous(&t.clone().try_into_primitive::<burn::backend::Flex>().ok()?)?;
-        // Eight running sums (so the loop vectorises), added at the end.
-        let values = slice(&p);
-        let mut lanes = [0.0f64; 8];
-        let chunks = values.chunks_exact(8);
-        let rest: f64 = chunks
-            .remainder()
-            .iter()
-            .map(|&v| f64::from(v) * f64::from(v))
-            .sum();
-        for chunk in chunks {
-            for (lane, &v) in lanes.iter_mut().zip(chunk) {
-                *lane += f64::from(v) * f64::from(v);
-            }
-        }
-        Some(lanes.iter().sum::<f64>() + rest)
-    }
-    #[cfg(not(feature = "flex"))]
-    {
-        let _ = t;
-        None
-    }
-}
-
 thread_local! {
     static ONE_THREAD: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
