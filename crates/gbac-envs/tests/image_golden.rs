@@ -1,5 +1,5 @@
 //! Grayscale and 84x84 resize against OpenCV's own output
-//! (`tests/fixtures/gbac-wrappers-golden.json` at the workspace root).
+//! (`tests/fixtures/wrappers-golden.json`, inside this package).
 
 use gbac_envs::wrappers::{AreaResize, Grayscale, GrayscaleMethod, Resize, gray_plane};
 use gbac_envs::{Env, FrameShape};
@@ -65,7 +65,7 @@ impl Case {
 
 fn golden() -> Golden {
     // Compiled in: the test binary reads no path that moves with the checkout.
-    let text = include_str!("../../../tests/fixtures/gbac-wrappers-golden.json");
+    let text = include_str!("fixtures/wrappers-golden.json");
     serde_json::from_str(text).expect("wrappers fixture parses")
 }
 

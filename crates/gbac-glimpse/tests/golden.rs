@@ -1,5 +1,5 @@
 //! The retina against the golden vectors of the paper's code
-//! (`tests/fixtures/gbac-golden.json` at the workspace root, `retina` cases).
+//! (`tests/fixtures/retina-golden.json`, inside this package: the retina part of the golden vectors).
 
 use approx::assert_abs_diff_eq;
 use gbac_glimpse::{FrameShape, Retina, RetinaConfig, reference};
@@ -57,7 +57,7 @@ impl RetinaCase {
 
 fn cases() -> Vec<RetinaCase> {
     // Compiled in: the test binary reads no path that moves with the checkout.
-    let text = include_str!("../../../tests/fixtures/gbac-golden.json");
+    let text = include_str!("fixtures/retina-golden.json");
     let golden: Golden = serde_json::from_str(text).expect("golden fixture parses");
     assert_eq!(golden.retina.len(), 11, "every retina case is read");
     golden.retina

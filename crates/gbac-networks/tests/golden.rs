@@ -8,7 +8,7 @@ use serde_json::Value;
 
 fn cases() -> Vec<Value> {
     // Compiled in: the test binary reads no path that moves with the checkout.
-    let text = include_str!("../../../tests/fixtures/gbac-golden.json");
+    let text = include_str!("fixtures/truncated-normal-golden.json");
     let json: Value = serde_json::from_str(text).unwrap();
     json["truncated_normal"].as_array().unwrap().clone()
 }

@@ -20,7 +20,7 @@ fn flat_f32(v: &Value) -> Vec<f32> {
 #[test]
 fn every_golden_case() {
     // Compiled in: the test binary reads no path that moves with the checkout.
-    let text = include_str!("../../../tests/fixtures/gbac-golden.json");
+    let text = include_str!("fixtures/gae-golden.json");
     let json: Value = serde_json::from_str(text).unwrap();
     let cases = json["gae"].as_array().unwrap();
     assert_eq!(cases.len(), 12);
