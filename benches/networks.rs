@@ -230,12 +230,16 @@ fn bench_gbac_parts(c: &mut Criterion, suffix: &str) {
 /// gradient the backward skips.
 fn forward_macs<A: Agent>(model: &A) -> (f64, f64) {
     let rows = model.summary().rows;
-    let macs = |r: &gbac::networks::SummaryRow| match r.output.as_slice() {
+    let first = rows.iter().find(|r| r.params > 0).map_or(0.0, layer_macs);
+    (rows.iter().map(layer_macs).sum(), first)
+}
+
+/// One layer's forward multiply-adds per sample (see [`forward_macs`]).
+fn layer_macs(r: &gbac::networks::SummaryRow) -> f64 {
+    match r.output.as_slice() {
         [_, h, w] => (r.params * h * w) as f64,
         _ => r.params as f64,
-    };
-    let first = rows.iter().find(|r| r.params > 0).map_or(0.0, macs);
-    (rows.iter().map(macs).sum(), first)
+    }
 }
 
 /// FLOPs of a minibatch's forward and backward: 2 per multiply-add; the backward does each
@@ -367,10 +371,7 @@ fn main() {
     let row_macs = |layer: &str| {
         rows.iter()
             .find(|r| r.layer == layer)
-            .map_or(0.0, |r| match r.output.as_slice() {
-                [_, h, w] => (r.params * h * w) as f64,
-                _ => r.params as f64,
-            })
+            .map_or(0.0, layer_macs)
     };
     let samples = (MB_ENVS * MB_STEPS) as f64;
     let cnn_gflop = 2.0

@@ -508,13 +508,21 @@ fn train_and_test(exp: &Experiment, dir: &Path, resume: bool, options: RunOption
         // Whatever stopped the run, say where its work is kept and how to go on; not where
         // a checkpoint could not be read (the hint reads it too), or where the message
         // says it already.
+        let ppo = e.downcast_ref::<gbac_ppo::PpoError>();
+        let unreadable = match ppo {
+            Some(gbac_ppo::PpoError::Checkpoint { .. }) => true,
+            Some(gbac_ppo::PpoError::Io { path, .. }) => {
+                path.extension().is_some_and(|x| x == "ckpt")
+            }
+            _ => false,
+        };
+        let write_failed = matches!(ppo, Some(gbac_ppo::PpoError::CheckpointWrite { .. }));
         let text = e.to_string();
-        let unreadable = text.contains(".ckpt") && !text.contains("writing checkpoint");
         match resume_hint(dir) {
             Some(hint) if !text.contains("--resume") && !unreadable => {
                 format!("{text}\n{hint}").into()
             }
-            None if text.contains("writing checkpoint") => format!(
+            None if write_failed => format!(
                 "{text}\nnothing to resume yet: free space (or fix the permissions), then run \
                  the same command again to start over"
             )

@@ -81,11 +81,6 @@ impl Optimizers {
         };
         (model, norms)
     }
-
-    /// The location network's parameters, which [`Optimizers::location`] steps.
-    pub fn location_ids(&self) -> &[ParamId] {
-        &self.location_ids
-    }
 }
 
 /// Means over an update's minibatches, CleanRL's names in [`crate::Metrics`].
@@ -167,8 +162,13 @@ impl Mask {
     }
 
     fn used(&self) -> usize {
-        self.host.iter().filter(|&&v| v > 0.0).count()
+        used(&self.host)
     }
+}
+
+/// Samples a 0/1 mask uses.
+fn used(mask: &[f32]) -> usize {
+    mask.iter().filter(|&&v| v > 0.0).count()
 }
 
 /// Sum of `t` over `mask`'s samples (all without one), divided by `count`: a shard's part of
@@ -567,10 +567,7 @@ fn minibatch_grads<A: Agent>(
     };
     let samples = adv.len();
     let location_used = if parts.iter().any(|mb| location_masked(mb, config)) {
-        parts
-            .iter()
-            .map(|mb| mb.location_mask.iter().filter(|&&v| v > 0.0).count())
-            .sum()
+        parts.iter().map(|mb| used(&mb.location_mask)).sum()
     } else {
         samples
     };

@@ -90,28 +90,23 @@ impl FusedAdam {
             None => None,
         };
         let (mut new_p, mut new_m, mut new_v) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        let values = Values {
+            p,
+            g,
+            old,
+            new_p: &mut new_p,
+            new_m: &mut new_m,
+            new_v: &mut new_v,
+        };
         if n >= PARALLEL_VALUES && !super::on_one_thread() {
             // Elementwise: the halves give the same bits wherever they run.
-            let half = n / 2;
-            let (p0, p1) = p.split_at(half);
-            let (g0, g1) = g.split_at(half);
-            let (old0, old1) = match old {
-                Some((m1, m2)) => {
-                    let (a, b) = m1.split_at(half);
-                    let (c2, d) = m2.split_at(half);
-                    (Some((a, c2)), Some((b, d)))
-                }
-                None => (None, None),
-            };
-            let (np0, np1) = new_p.split_at_mut(half);
-            let (nm0, nm1) = new_m.split_at_mut(half);
-            let (nv0, nv1) = new_v.split_at_mut(half);
+            let (first, second) = values.split_at(n / 2);
             std::thread::scope(|s| {
-                s.spawn(|| step_dispatch(&c, p1, g1, old1, np1, nm1, nv1));
-                step_dispatch(&c, p0, g0, old0, np0, nm0, nv0);
+                s.spawn(|| step_dispatch(&c, second));
+                step_dispatch(&c, first);
             });
         } else {
-            step_dispatch(&c, p, g, old, &mut new_p, &mut new_m, &mut new_v);
+            step_dispatch(&c, values);
         }
         let shape: [usize; D] = tensor.dims();
         let wrap = |v: Vec<f32>| Tensor::<D>::from_primitive::<Flex>(flex_tensor(v, shape));
@@ -138,30 +133,69 @@ struct Constants {
     lr: f32,
 }
 
+/// One parameter's values: in (`p`, `g`, the moments before the step, none at the first)
+/// and out.
+struct Values<'a> {
+    p: &'a [f32],
+    g: &'a [f32],
+    old: Option<(&'a [f32], &'a [f32])>,
+    new_p: &'a mut [f32],
+    new_m: &'a mut [f32],
+    new_v: &'a mut [f32],
+}
+
+impl<'a> Values<'a> {
+    /// The values before `at` and from `at` on.
+    fn split_at(self, at: usize) -> (Self, Self) {
+        let (p0, p1) = self.p.split_at(at);
+        let (g0, g1) = self.g.split_at(at);
+        let (old0, old1) = match self.old {
+            Some((m1, m2)) => {
+                let ((m1a, m1b), (m2a, m2b)) = (m1.split_at(at), m2.split_at(at));
+                (Some((m1a, m2a)), Some((m1b, m2b)))
+            }
+            None => (None, None),
+        };
+        let (np0, np1) = self.new_p.split_at_mut(at);
+        let (nm0, nm1) = self.new_m.split_at_mut(at);
+        let (nv0, nv1) = self.new_v.split_at_mut(at);
+        (
+            Self {
+                p: p0,
+                g: g0,
+                old: old0,
+                new_p: np0,
+                new_m: nm0,
+                new_v: nv0,
+            },
+            Self {
+                p: p1,
+                g: g1,
+                old: old1,
+                new_p: np1,
+                new_m: nm1,
+                new_v: nv1,
+            },
+        )
+    }
+}
+
 /// The step over one parameter's values: the same operations in the same order as burn's
 /// Adam, each its own `f32` rounding (Rust never contracts a multiply and an add into a fused
 /// multiply-add, and vector square roots and divisions round as scalar ones do), so both give
-/// the same bits. `old` holds the moments before the step (none at the first).
+/// the same bits.
 #[inline(always)]
-fn step_values(
-    c: &Constants,
-    p: &[f32],
-    g: &[f32],
-    old: Option<(&[f32], &[f32])>,
-    new_p: &mut [f32],
-    new_m: &mut [f32],
-    new_v: &mut [f32],
-) {
+fn step_values(c: &Constants, v: Values<'_>) {
     let update = |p: f32, m: f32, v: f32| p - ((m * c.combined) / (v.sqrt() + c.eps)) * c.lr;
-    match old {
+    let out = v
+        .new_p
+        .iter_mut()
+        .zip(v.new_m.iter_mut())
+        .zip(v.new_v.iter_mut());
+    let inputs = v.p.iter().zip(v.g);
+    match v.old {
         Some((m1, m2)) => {
-            for (((((np, nm), nv), &pi), &gi), (&mi, &vi)) in new_p
-                .iter_mut()
-                .zip(new_m.iter_mut())
-                .zip(new_v.iter_mut())
-                .zip(p)
-                .zip(g)
-                .zip(m1.iter().zip(m2))
+            for (((np, nm), nv), ((&pi, &gi), (&mi, &vi))) in out.zip(inputs.zip(m1.iter().zip(m2)))
             {
                 let m = mi * c.b1 + gi * c.f1;
                 let v = vi * c.b2 + (gi * gi) * c.f2;
@@ -169,13 +203,7 @@ fn step_values(
             }
         }
         None => {
-            for ((((np, nm), nv), &pi), &gi) in new_p
-                .iter_mut()
-                .zip(new_m.iter_mut())
-                .zip(new_v.iter_mut())
-                .zip(p)
-                .zip(g)
-            {
+            for (((np, nm), nv), (&pi, &gi)) in out.zip(inputs) {
                 let m = gi * c.f1;
                 let v = (gi * gi) * c.f2;
                 (*nm, *nv, *np) = (m, v, update(pi, m, v));
@@ -186,51 +214,27 @@ fn step_values(
 
 /// [`step_values`] compiled for AVX-512 or AVX2 where the CPU has them (detected at run
 /// time, as gemm's kernels are), for plain x86-64 or other targets elsewhere.
-fn step_dispatch(
-    c: &Constants,
-    p: &[f32],
-    g: &[f32],
-    old: Option<(&[f32], &[f32])>,
-    new_p: &mut [f32],
-    new_m: &mut [f32],
-    new_v: &mut [f32],
-) {
+fn step_dispatch(c: &Constants, v: Values<'_>) {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx512f")]
-        fn avx512(
-            c: &Constants,
-            p: &[f32],
-            g: &[f32],
-            old: Option<(&[f32], &[f32])>,
-            new_p: &mut [f32],
-            new_m: &mut [f32],
-            new_v: &mut [f32],
-        ) {
-            step_values(c, p, g, old, new_p, new_m, new_v);
+        fn avx512(c: &Constants, v: Values<'_>) {
+            step_values(c, v);
         }
         #[target_feature(enable = "avx2")]
-        fn avx2(
-            c: &Constants,
-            p: &[f32],
-            g: &[f32],
-            old: Option<(&[f32], &[f32])>,
-            new_p: &mut [f32],
-            new_m: &mut [f32],
-            new_v: &mut [f32],
-        ) {
-            step_values(c, p, g, old, new_p, new_m, new_v);
+        fn avx2(c: &Constants, v: Values<'_>) {
+            step_values(c, v);
         }
         if std::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU has AVX-512F (checked just above).
-            return unsafe { avx512(c, p, g, old, new_p, new_m, new_v) };
+            return unsafe { avx512(c, v) };
         }
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2 (checked just above).
-            return unsafe { avx2(c, p, g, old, new_p, new_m, new_v) };
+            return unsafe { avx2(c, v) };
         }
     }
-    step_values(c, p, g, old, new_p, new_m, new_v);
+    step_values(c, v);
 }
 
 impl Optimizer for FusedAdam {
@@ -287,11 +291,15 @@ mod tests {
     ) -> Vec<Vec<f32>> {
         let mut seen = Vec::new();
         for step in 0..5 {
+            let [d_in, _] = layer.weight.dims();
             let x = Tensor::<1>::from_floats(
-                std::array::from_fn::<f32, 21, _>(|i| ((i * 7 + step) % 11) as f32 / 5.0 - 1.0),
+                (0..3 * d_in)
+                    .map(|i| ((i * 7 + step) % 11) as f32 / 5.0 - 1.0)
+                    .collect::<Vec<_>>()
+                    .as_slice(),
                 device,
             )
-            .reshape([3, 7]);
+            .reshape([3, d_in]);
             let loss = layer.forward(x).square().sum();
             let grads = GradientsParams::from_grads(loss.backward(), &layer);
             layer = opt.step(1e-2, layer, grads);
@@ -303,19 +311,22 @@ mod tests {
     #[test]
     fn the_fused_step_gives_burns_adam_bits() {
         let device = Device::flex().autodiff();
-        let layer: Linear = LinearConfig::new(7, 5).init(&device);
-        let before = super::super::calls();
-        let fused = train(super::super::adam(1e-5), layer.clone(), &device);
-        assert!(
-            super::super::calls() > before,
-            "the fused step was not taken"
-        );
-        let plain = train(
-            burn::optim::AdamConfig::new().with_epsilon(1e-5).init(),
-            layer,
-            &device,
-        );
-        assert_eq!(fused, plain);
+        // A small layer, and one whose weight steps in two halves on two threads.
+        for (d_in, d_out) in [(7, 5), (512, super::PARALLEL_VALUES / 512)] {
+            let layer: Linear = LinearConfig::new(d_in, d_out).init(&device);
+            let before = super::super::calls();
+            let fused = train(super::super::adam(1e-5), layer.clone(), &device);
+            assert!(
+                super::super::calls() > before,
+                "the fused step was not taken"
+            );
+            let plain = train(
+                burn::optim::AdamConfig::new().with_epsilon(1e-5).init(),
+                layer,
+                &device,
+            );
+            assert_eq!(fused, plain, "{d_in} x {d_out}");
+        }
     }
 
     #[test]
