@@ -37,6 +37,42 @@ fn pong_with_no_flags_is_the_papers_gbac() {
 }
 
 #[test]
+fn ppo_random_has_the_paper_codes_glimpse_features() {
+    // The paper's code ends PPO Random's glimpse network in an FC of 512 on every game.
+    let pong = parse(&["--algo", "ppo-random"])
+        .run
+        .experiment(Game::Pong)
+        .unwrap();
+    assert_eq!(pong.random_h_g, Some(512));
+    let (gbac, _, _) = pong.model_presets();
+    assert_eq!(pong.random_config(&gbac).h_g, 512);
+    // 3,488 + 32,832 conv, 1600 x 512 + 512 FC, LSTM(512, 128) 328,704, heads 903.
+    assert_eq!(pong.summary().unwrap().total(), 1_185_639);
+    let other = parse(&["--algo", "ppo-random", "--random-h-g", "384"])
+        .run
+        .experiment(Game::Pong)
+        .unwrap();
+    assert_eq!(other.random_config(&gbac).h_g, 384);
+    // The native task keeps GBAC's, and a run saved before the setting (no field) too.
+    let catch = Experiment::new(Game::Catch, Algo::PpoRandom);
+    assert_eq!(catch.random_h_g, None);
+    let mut json = serde_json::to_value(&pong).unwrap();
+    json.as_object_mut().unwrap().remove("random_h_g");
+    let old: Experiment = serde_json::from_value(json).unwrap();
+    assert_eq!(old.random_config(&gbac).h_g, gbac.h_g);
+    let bad = parse(&["--algo", "ppo-random", "--random-h-g", "0"])
+        .run
+        .experiment(Game::Pong)
+        .unwrap();
+    assert!(
+        bad.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("--random-h-g is 0")
+    );
+}
+
+#[test]
 fn flags_override_the_games_defaults() {
     let exp = parse(&[
         "--algo",

@@ -189,6 +189,10 @@ pub struct RunArgs {
     /// Sigma of GBAC's truncated-normal location policy (the starting value when learned).
     #[arg(long, allow_negative_numbers = true)]
     pub location_sigma: Option<f64>,
+    /// PPO Random's glimpse features, the FC after its glimpse CNN (default: 512, the paper
+    /// code's, on Pong, SpaceInvaders and CarRacing; GBAC's `h_g` on Catch).
+    #[arg(long)]
+    pub random_h_g: Option<usize>,
     /// Learn GBAC's location sigma (a log-sigma per coordinate, trained by the location loss).
     #[arg(long, conflicts_with = "fixed_location_sigma")]
     pub learn_location_sigma: bool,
@@ -354,6 +358,9 @@ impl RunArgs {
         exp.learn_location_sigma =
             (exp.learn_location_sigma || self.learn_location_sigma) && !self.fixed_location_sigma;
         exp.resize |= self.resize;
+        if let Some(h_g) = self.random_h_g {
+            exp.random_h_g = Some(h_g);
+        }
     }
 }
 

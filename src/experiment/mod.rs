@@ -150,6 +150,18 @@ impl Game {
         self == Self::Catch
     }
 
+    /// PPO Random's glimpse features on this game: 512 on the paper's games (its code's
+    /// glimpse network ends in an FC of 512 on every game, not in GBAC's `h_g`), GBAC's
+    /// `h_g` (`None`) on the native tasks.
+    pub fn default_random_h_g(self) -> Option<usize> {
+        match self {
+            Self::Pong | Self::SpaceInvaders | Self::CarRacing => {
+                Some(gbac_networks::PAPER_RANDOM_H_G)
+            }
+            Self::Catch => None,
+        }
+    }
+
     /// The model's frame `[C, H, W]` (before frame stacking).
     pub fn frame(self, resize: bool) -> FrameShape {
         match self {
@@ -222,6 +234,10 @@ pub struct Experiment {
     /// The paper code's quirk: GBAC's locator reads a detached location-LSTM output.
     #[serde(default)]
     pub detach_locator_input: bool,
+    /// PPO Random's glimpse features (the FC after its glimpse CNN); `None`: GBAC's `h_g`,
+    /// as runs saved before this setting have it.
+    #[serde(default)]
+    pub random_h_g: Option<usize>,
     /// Where the Python games run.
     pub backend: Backend,
     /// Where the networks compute (`--device`; may change on resume: checkpoints hold host
@@ -254,6 +270,7 @@ impl Experiment {
             location_sigma: game.default_location_sigma(),
             learn_location_sigma: game.default_learn_location_sigma(),
             detach_locator_input: false,
+            random_h_g: game.default_random_h_g(),
             backend: Backend::Gymnasium,
             device: crate::device::DeviceChoice::Cpu,
             eval_episodes: 100,
@@ -309,6 +326,9 @@ impl Experiment {
             return Err(format!("--resize is for Atari games, not {}", self.game.name()).into());
         }
         self.device.device()?;
+        if self.random_h_g == Some(0) {
+            return Err("--random-h-g is 0: PPO Random needs at least one glimpse feature".into());
+        }
         if self.eval_episodes == 0 {
             return Err("--eval-episodes is 0: test at least one episode".into());
         }
@@ -333,7 +353,7 @@ impl Experiment {
         match self.algo {
             Algo::Gbac => task.run(gbac.init_with_rng(&mut rng, &device)?, self),
             Algo::PpoRandom => task.run(
-                PpoRandomConfig::matching(&gbac).init_with_rng(&mut rng, &device)?,
+                self.random_config(&gbac).init_with_rng(&mut rng, &device)?,
                 self,
             ),
             Algo::PpoLstm => task.run(ppo_lstm.init_with_rng(&mut rng, &device)?, self),
@@ -341,9 +361,27 @@ impl Experiment {
         }
     }
 
+    /// PPO Random's configuration: [`PpoRandomConfig::matching`] `gbac`, with this
+    /// experiment's [`random_h_g`](Self::random_h_g) glimpse features when it has one.
+    ///
+    /// ```
+    /// use gbac::experiment::{Algo, Experiment, Game};
+    ///
+    /// let pong = Experiment::new(Game::Pong, Algo::PpoRandom);
+    /// let (gbac, _, _) = pong.model_presets();
+    /// assert_eq!((gbac.h_g, pong.random_config(&gbac).h_g), (384, 512));
+    /// ```
+    pub fn random_config(&self, gbac: &GbacConfig) -> PpoRandomConfig {
+        let config = PpoRandomConfig::matching(gbac);
+        match self.random_h_g {
+            Some(h_g) => config.with_h_g(h_g),
+            None => config,
+        }
+    }
+
     /// The models' configurations for this game, frame and retina: the networks' presets
     /// (Catch the small ones, CarRacing GBAC's `h_g` 512), GBAC's with this experiment's
-    /// sigma settings. PPO Random is [`PpoRandomConfig::matching`] GBAC's.
+    /// sigma settings. PPO Random's is [`random_config`](Self::random_config) of GBAC's.
     pub fn model_presets(&self) -> (GbacConfig, PpoLstmConfig, PpoConfig) {
         let frame = self.game.frame(self.resize);
         let retina = RetinaConfig::new(self.glimpse, self.patches);
@@ -833,6 +871,7 @@ pub fn flag_of(field: &str) -> Option<&'static str> {
         "location_sigma" => "--location-sigma",
         "patches" => "--patches",
         "glimpse" => "--glimpse",
+        "random_h_g" => "--random-h-g",
         _ => return None,
     })
 }

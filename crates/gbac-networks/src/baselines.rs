@@ -482,10 +482,22 @@ pub struct PpoRandomConfig {
     pub fixed_location: Option<[f32; 2]>,
 }
 
+/// PPO Random's glimpse features in the paper's code: its glimpse network ends in an FC of
+/// 512 on every game (GBAC's `h_g` is 384 on Atari).
+pub const PAPER_RANDOM_H_G: usize = 512;
+
 impl PpoRandomConfig {
-    /// 3 patches of 40 on the gray 210x160 Atari frame (the paper's comparison).
+    /// The paper code's PPO Random on Atari: 3 patches of 40 on the gray 210x160 frame,
+    /// GBAC's glimpse CNN ending in an FC of [`PAPER_RANDOM_H_G`], an LSTM of 128.
+    ///
+    /// ```
+    /// use gbac_networks::{GbacConfig, PpoRandomConfig};
+    ///
+    /// assert_eq!(PpoRandomConfig::atari(6).h_g, 512);
+    /// assert_eq!(PpoRandomConfig::matching(&GbacConfig::atari(6)).h_g, 384);
+    /// ```
     pub fn atari(num_actions: usize) -> Self {
-        Self::matching(&GbacConfig::atari(num_actions))
+        Self::matching(&GbacConfig::atari(num_actions)).with_h_g(PAPER_RANDOM_H_G)
     }
 
     /// The comparison for `gbac`: its frame, retina, action space, glimpse features and

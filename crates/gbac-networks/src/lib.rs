@@ -46,7 +46,8 @@ pub use agent::{
     SequenceBatch,
 };
 pub use baselines::{
-    Ppo, PpoConfig, PpoLstm, PpoLstmConfig, PpoRandom, PpoRandomConfig, RecurrentCore,
+    PAPER_RANDOM_H_G, Ppo, PpoConfig, PpoLstm, PpoLstmConfig, PpoRandom, PpoRandomConfig,
+    RecurrentCore,
 };
 pub use error::NetworkError;
 pub use gbac::{Gbac, GbacConfig, LocationNetwork};

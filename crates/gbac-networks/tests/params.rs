@@ -53,10 +53,11 @@ fn ppo_and_ppo_random_by_hand() {
     .unwrap();
     let cnn = (32 * 4 * 64 + 32) + (64 * 32 * 16 + 64) + (64 * 64 * 9 + 64) + (3136 * 512 + 512);
     check(&ppo, cnn + 512 * 6 + 6 + 512 + 1);
-    // PPO Random 3p x 40: GBAC's glimpse network and action network, no location network.
+    // PPO Random 3p x 40 as the paper's code has it: GBAC's glimpse CNN ending in an FC of
+    // 512, an LSTM of 128, no location network.
     let random = PpoRandomConfig::atari(6).init(&device).unwrap();
-    let glimpse = (32 * 3 * 36 + 32) + (64 * 32 * 16 + 64) + (1600 * 384 + 384);
-    let lstm = 4 * 128 * (384 + 128) + 8 * 128;
+    let glimpse = (32 * 3 * 36 + 32) + (64 * 32 * 16 + 64) + (1600 * 512 + 512);
+    let lstm = 4 * 128 * (512 + 128) + 8 * 128;
     check(&random, glimpse + lstm + 128 * 6 + 6 + 128 + 1);
 }
 
