@@ -30,7 +30,7 @@ use rand::rngs::Xoshiro256PlusPlus;
 use serde::Serialize;
 
 use super::Result;
-use super::eval::play_episodes;
+use gbac_ppo::play_episodes;
 
 /// The task of a credit run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]

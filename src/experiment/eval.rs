@@ -9,9 +9,7 @@ use super::{Experiment, ModelTask, Result};
 use gbac_envs::VecEnv;
 use gbac_envs::wrappers::{ObservationNormalizer, RunningMeanStd};
 use gbac_networks::{Act, ActMode, Agent};
-use gbac_ppo::{Checkpoint, EnvStep, Observer, RunDir, act_and_step, load_model_bytes};
-use rand::SeedableRng;
-use rand::rngs::Xoshiro256PlusPlus;
+use gbac_ppo::{Checkpoint, PlayEvent, RunDir, load_model_bytes, play_episodes};
 
 /// The checkpoint a test of `dir` reads: `best.ckpt`, or `latest.ckpt` while there is no
 /// best yet; its path and file name.
@@ -134,74 +132,6 @@ pub(super) fn evaluate_watched(
 /// Longest test episode recorded for the heatmap and the GIF.
 const RECORD_STEPS: usize = 4000;
 
-/// What [`play_episodes`] reports as it plays.
-pub(crate) enum TestEvent<'a> {
-    /// The model acted on the current frames: env 0's frame, what it chose, and how many
-    /// episodes are done so far.
-    Acted {
-        frame: &'a [u8],
-        act: &'a Act,
-        episodes_done: usize,
-    },
-    /// An episode of env `env` finished.
-    Finished { env: usize },
-}
-
-/// Plays `episodes` test episodes of `model` on `envs`, reset and sampled with `seed`,
-/// choosing actions and locations by `mode`; with `norm`, frames are normalised with frozen
-/// statistics. Returns the episodes' returns in the order they finished; `on` hears of
-/// every step and finished episode. The stepping loop of every test protocol.
-pub(crate) fn play_episodes<A: Agent, V: VecEnv>(
-    model: &A,
-    envs: &mut V,
-    episodes: usize,
-    seed: u64,
-    mode: ActMode,
-    norm: Option<ObservationNormalizer>,
-    mut on: impl FnMut(TestEvent<'_>),
-) -> Result<Vec<f64>> {
-    let n = envs.num_envs();
-    let frame_len = envs.observation_spec().len();
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-    envs.reset(seed)?;
-    let mut starts = vec![true; n];
-    let mut state = model.initial_state(n);
-    let mut returns = Vec::with_capacity(episodes);
-    // Normalised with the run's statistics, frozen.
-    let mut observer = Observer::new(norm);
-    observer.observe(envs.observations(), n, false);
-    let mut step = EnvStep::default();
-    while returns.len() < episodes {
-        let episodes_done = returns.len();
-        let act = act_and_step(
-            model,
-            envs,
-            &mut observer,
-            false,
-            &mut starts,
-            &state,
-            mode,
-            &mut rng,
-            |o| {
-                on(TestEvent::Acted {
-                    frame: &o.raw[..frame_len],
-                    act: o.act,
-                    episodes_done,
-                })
-            },
-            &mut step,
-        )?;
-        for (i, e) in &step.episodes {
-            if returns.len() < episodes {
-                returns.push(e.episode_return);
-            }
-            on(TestEvent::Finished { env: *i });
-        }
-        state = act.state;
-    }
-    Ok(returns)
-}
-
 /// How many envs the test episodes of `exp` run on at once.
 pub(super) fn test_envs(exp: &Experiment) -> usize {
     exp.train.num_envs.min(exp.eval_episodes).max(1)
@@ -231,7 +161,7 @@ fn play<A: Agent>(
         ActMode::Sample,
         norm,
         |event| match event {
-            TestEvent::Acted {
+            PlayEvent::Acted {
                 frame,
                 act,
                 episodes_done,
@@ -251,7 +181,7 @@ fn play<A: Agent>(
                     );
                 }
             }
-            TestEvent::Finished { env } => recording_done |= env == 0,
+            PlayEvent::Finished { env } => recording_done |= env == 0,
         },
     )?;
     Ok((returns, recording))

@@ -174,3 +174,227 @@ impl Env for ScriptedEnv {
         self.meanings.clone()
     }
 }
+
+/// The `k`-th action of [`check_env`]'s fixed sequence: every discrete action in turn in a
+/// scrambled order, or a point of a box that moves between its bounds.
+fn nth_action(space: &ActionSpace, k: usize) -> RecordedAction {
+    match space {
+        ActionSpace::Discrete(n) => RecordedAction::Discrete((k * 7 + 3) % n.max(&1)),
+        ActionSpace::Box { low, high } => RecordedAction::Continuous(
+            low.iter()
+                .zip(high)
+                .enumerate()
+                .map(|(j, (&l, &h))| l + (h - l) * (((k + j) * 5 % 11) as f32 / 10.0))
+                .collect(),
+        ),
+    }
+}
+
+impl RecordedAction {
+    fn as_action(&self) -> Action<'_> {
+        match self {
+            Self::Discrete(a) => Action::Discrete(*a),
+            Self::Continuous(v) => Action::Continuous(v),
+        }
+    }
+}
+
+/// One step as [`check_env`] compares it.
+type Outcome = (Vec<u8>, f32, bool, bool);
+
+/// Steps `env` through `steps` actions of the fixed sequence from `from`, resetting with
+/// `None` after each episode's end; what each step returned.
+fn run_steps<E: Env>(env: &mut E, from: usize, steps: usize) -> Result<Vec<Outcome>, String> {
+    let space = env.action_space().clone();
+    let spec = env.observation_spec();
+    let mut out = Vec::with_capacity(steps);
+    for k in from..from + steps {
+        let action = nth_action(&space, k);
+        let step = env
+            .step(action.as_action())
+            .map_err(|e| format!("step {k} with {action:?} failed: {e}"))?;
+        if !step.reward.is_finite() {
+            return Err(format!("step {k} returned the reward {}", step.reward));
+        }
+        let done = step.done();
+        let o = (
+            step.observation.to_vec(),
+            step.reward,
+            step.terminated,
+            step.truncated,
+        );
+        if o.0.len() != spec.len() {
+            return Err(format!(
+                "step {k} returned a frame of {} values, the observation spec {spec} has {}",
+                o.0.len(),
+                spec.len()
+            ));
+        }
+        out.push(o);
+        if done {
+            env.reset(None)
+                .map_err(|e| format!("the reset after step {k} failed: {e}"))?;
+        }
+    }
+    Ok(out)
+}
+
+/// Checks an environment against the [`Env`] contract the trainers rely on, as a test of
+/// one's own environment would: `make` builds a fresh environment each time it is called.
+/// Returns what broke, in words.
+///
+/// - The observation spec and the action space are not empty.
+/// - [`Env::step`] before the first reset is [`EnvError::NotReset`].
+/// - Frames have the spec's length; rewards are finite.
+/// - An action outside the space is an error, not a silent clamp (for discrete spaces).
+/// - Determinism: two environments reset with the same seed and stepped with the same
+///   `steps` actions (episodes restarted by `reset(None)`) return the same frames, rewards
+///   and flags; a third with another seed is allowed to differ.
+/// - When [`Env::save_state`] gives a state: a fresh environment that loads it continues
+///   exactly as the saved one does (what exact resume needs).
+///
+/// ```
+/// use gbac_envs::native::{Catch, CatchConfig};
+/// use gbac_envs::testing::check_env;
+///
+/// check_env(|| Catch::new(CatchConfig::small()).unwrap(), 200).unwrap();
+/// ```
+///
+/// # Errors
+/// The first rule broken, with the step it broke at.
+pub fn check_env<E: Env>(mut make: impl FnMut() -> E, steps: usize) -> Result<(), String> {
+    let mut a = make();
+    let spec = a.observation_spec();
+    if spec.is_empty() {
+        return Err(format!("the observation spec {spec} has no pixels"));
+    }
+    match a.action_space() {
+        ActionSpace::Discrete(0) => return Err("the action space Discrete(0) is empty".into()),
+        ActionSpace::Box { low, high } if low.is_empty() || low.len() != high.len() => {
+            return Err(format!(
+                "the action space's bounds have {} and {} components",
+                low.len(),
+                high.len()
+            ));
+        }
+        _ => {}
+    }
+    let first = nth_action(a.action_space(), 0);
+    match a.step(first.as_action()) {
+        Err(EnvError::NotReset) => {}
+        Err(e) => return Err(format!("step before reset should be NotReset, got: {e}")),
+        Ok(_) => return Err("step before reset should be NotReset, but it stepped".into()),
+    }
+    let seed = 12_345;
+    let frame = a
+        .reset(Some(seed))
+        .map_err(|e| format!("reset failed: {e}"))?
+        .observation
+        .to_vec();
+    if frame.len() != spec.len() {
+        return Err(format!(
+            "reset returned a frame of {} values, the observation spec {spec} has {}",
+            frame.len(),
+            spec.len()
+        ));
+    }
+    if let ActionSpace::Discrete(n) = *a.action_space() {
+        let mut p = make();
+        p.reset(Some(seed))
+            .map_err(|e| format!("reset failed: {e}"))?;
+        match p.step(Action::Discrete(n)) {
+            Err(EnvError::InvalidAction { .. }) => {}
+            Err(e) => {
+                return Err(format!(
+                    "action {n} of Discrete({n}) should be InvalidAction, got: {e}"
+                ));
+            }
+            Ok(_) => return Err(format!("action {n} of Discrete({n}) was accepted")),
+        }
+    }
+    let mut b = make();
+    let frame_b = b
+        .reset(Some(seed))
+        .map_err(|e| format!("reset failed: {e}"))?
+        .observation
+        .to_vec();
+    if frame != frame_b {
+        return Err(format!(
+            "two resets with seed {seed} gave different first frames"
+        ));
+    }
+    let half = steps / 2;
+    let (run_a, run_b) = (run_steps(&mut a, 0, half)?, run_steps(&mut b, 0, half)?);
+    if let Some(k) = (0..half).find(|&k| run_a[k] != run_b[k]) {
+        return Err(format!(
+            "not deterministic: with seed {seed} and the same actions, step {k} differs ({:?} against {:?})",
+            run_a[k], run_b[k]
+        ));
+    }
+    if let Some(state) = a.save_state() {
+        let mut c = make();
+        c.reset(Some(seed + 1))
+            .map_err(|e| format!("reset failed: {e}"))?;
+        c.load_state(&state)
+            .map_err(|e| format!("load_state of a saved state failed: {e}"))?;
+        let rest = steps - half;
+        let (run_a, run_c) = (
+            run_steps(&mut a, half, rest)?,
+            run_steps(&mut c, half, rest)?,
+        );
+        if let Some(k) = (0..rest).find(|&k| run_a[k] != run_c[k]) {
+            return Err(format!(
+                "a loaded state does not continue as the saved env: step {} after \
+                 loading differs",
+                half + k
+            ));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_scripted_env_passes_the_check() {
+        check_env(|| ScriptedEnv::new(FrameShape::new(1, 3, 2), 5), 40).unwrap();
+    }
+
+    /// An env whose frames come from a clock-like counter shared by every instance.
+    struct Leaky(ScriptedEnv, u8);
+
+    impl Env for Leaky {
+        fn observation_spec(&self) -> FrameShape {
+            self.0.observation_spec()
+        }
+        fn action_space(&self) -> &ActionSpace {
+            self.0.action_space()
+        }
+        fn reset(&mut self, seed: Option<u64>) -> Result<Reset<'_>, EnvError> {
+            self.0.reset(seed)
+        }
+        fn step(&mut self, action: Action<'_>) -> Result<Step<'_>, EnvError> {
+            self.1 = self.1.wrapping_add(1);
+            let mut step = self.0.step(action)?;
+            step.reward = f32::from(self.1);
+            Ok(step)
+        }
+    }
+
+    #[test]
+    fn a_broken_env_is_named() {
+        let spec = FrameShape::new(1, 2, 2);
+        let mut calls = 0u8;
+        let err = check_env(
+            || {
+                calls += 1;
+                Leaky(ScriptedEnv::new(spec, 4), calls)
+            },
+            10,
+        )
+        .unwrap_err();
+        assert!(err.contains("not deterministic"), "{err}");
+    }
+}

@@ -6,6 +6,7 @@
 //! - [`ppo_update`]: one update over a rollout, with [`Optimizers`] for the two learning rates.
 //! - [`Trainer`]: rollouts on a `VecEnv`, updates, metrics (`metrics.jsonl`, CleanRL's names),
 //!   progress, checkpoints (`latest.ckpt`, `best.ckpt`, written atomically) and resume.
+//! - [`play_episodes`]: test episodes of a model (the test protocol's loop).
 //! - [`tensorboard`]: the metrics as TensorBoard event files, beside `metrics.jsonl`.
 //!
 //! ```no_run
@@ -32,6 +33,7 @@ mod gae;
 pub mod grads;
 mod lock;
 mod metrics;
+mod play;
 mod rollout;
 mod stepping;
 pub mod tensorboard;
@@ -44,6 +46,7 @@ pub use error::PpoError;
 pub use gae::gae;
 pub use lock::{LOCK_FILE, RunLock};
 pub use metrics::{EpisodeRecord, Metrics, explained_variance, read_json_lines};
+pub use play::{PlayEvent, play_episodes};
 pub use rollout::{Minibatch, Rollout};
 pub use stepping::{Acted, EnvStep, Observer, act_and_step};
 pub use trainer::{CheckpointEvery, Probe, ProgressMode, RunDir, TrainSummary, Trainer};
