@@ -16,10 +16,12 @@
 //!   ([`gbac_networks`]).
 //! - [`ppo`]: PPO with the action and location policies, the trainer ([`gbac_ppo`]).
 //! - [`device`]: the default compute device (burn-flex on the CPU).
-//! - `experiment` (the default-on `runner` feature): the paper's experiments as commands:
-//!   train, test, seeds, glimpse sweeps, reports (what the `pong`, `space_invaders`,
-//!   `car_racing` and `catch` examples run). Without it (`default-features = false,
-//!   features = ["flex"]`) gbac is the library alone, without clap, plotters or signal-hook.
+//! - [`experiment`]: the paper's experiments: what a run is (`experiment.json`), training
+//!   one into its run directory, and [`TrainedAgent`](experiment::TrainedAgent) to open a
+//!   run and act. With the default-on `runner` feature, also the commands: test, seeds,
+//!   glimpse sweeps, reports (what the `pong`, `space_invaders`, `car_racing` and `catch`
+//!   examples run). Without it (`default-features = false, features = ["flex"]`) gbac is
+//!   the library alone, without clap, plotters or signal-hook.
 //!
 //! ```
 //! use gbac::glimpse::{FrameShape, Retina, RetinaConfig};
@@ -30,7 +32,6 @@
 #![warn(missing_docs)]
 
 pub mod device;
-#[cfg(feature = "runner")]
 pub mod experiment;
 
 /// The shared vocabulary: frame shapes, action spaces, actions (re-export of
@@ -58,7 +59,7 @@ pub use gbac_ppo as ppo;
 /// burn, at the version gbac is built with, so users name the same types.
 pub use burn;
 
-/// The README's examples, compiled and run as doctests (the runner's included).
-#[cfg(all(doctest, feature = "runner"))]
+/// The README's examples, compiled and run as doctests (they need only the library).
+#[cfg(doctest)]
 #[doc = include_str!("../README.md")]
 struct ReadmeDoctests;

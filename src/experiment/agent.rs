@@ -393,7 +393,8 @@ fn file_name(path: &Path) -> String {
     )
 }
 
-#[cfg(test)]
+// The tests compare with the runner's test protocol.
+#[cfg(all(test, feature = "runner"))]
 mod tests {
     use super::*;
     use crate::experiment::{Algo, Game, RunOptions, eval};

@@ -89,6 +89,11 @@ pub struct RunArgs {
     /// its fields.
     #[arg(long)]
     pub experiment: Option<PathBuf>,
+    /// The ALE game, for the atari example (e.g. `BreakoutNoFrameskip-v4`,
+    /// `MsPacmanNoFrameskip-v4`, `ALE/Breakout-v5`): the Atari wrappers and Pong's settings,
+    /// the game's action count.
+    #[arg(long)]
+    pub env_id: Option<String>,
     /// The model.
     #[arg(long, value_enum)]
     pub algo: Option<Algo>,
@@ -263,6 +268,9 @@ impl RunArgs {
             None => Experiment::new(game, self.algo.unwrap_or(Algo::Gbac)),
         };
         self.apply(&mut exp);
+        if game == Game::Atari && exp.env_id.is_some() {
+            exp.ask_num_actions()?;
+        }
         Ok(exp)
     }
 
@@ -311,6 +319,12 @@ impl RunArgs {
     fn apply(&self, exp: &mut Experiment) {
         if let Some(algo) = self.algo {
             exp.algo = algo;
+        }
+        if let Some(id) = &self.env_id
+            && exp.env_id.as_ref() != Some(id)
+        {
+            exp.env_id = Some(id.clone());
+            exp.num_actions = None;
         }
         let t = &mut exp.train;
         macro_rules! set {
@@ -469,7 +483,7 @@ fn sweep(
     let root = run
         .run_dir
         .clone()
-        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}-sweep", game.name())));
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}-sweep", base.game_name())));
     let seed_list: Vec<u64> = (0..seeds).map(|k| base.train.seed + k).collect();
     let (runs, notes) = grid(&base, patch_counts, sizes, &seed_list, &root);
     for note in &notes {

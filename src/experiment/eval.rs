@@ -107,8 +107,8 @@ pub(super) fn evaluate_watched(
         }),
     };
     let results = Results {
-        game: exp.game.name().into(),
-        env_id: exp.game.env_id().into(),
+        game: exp.game_name(),
+        env_id: exp.env_id().into(),
         algo: exp.algo.name().into(),
         patches: exp.algo.has_glimpse().then_some(exp.patches),
         glimpse: exp.algo.has_glimpse().then_some(exp.glimpse),
@@ -185,4 +185,15 @@ fn play<A: Agent>(
         },
     )?;
     Ok((returns, recording))
+}
+
+impl Experiment {
+    /// Tests the run's best checkpoint for `eval_episodes` episodes and writes
+    /// `results.json`, `learning_curve.png`, `heatmap.png` and `episode.gif` into `dir`.
+    ///
+    /// # Errors
+    /// A run directory without a checkpoint, environment failures.
+    pub fn evaluate(&self, dir: &Path) -> Result<Results> {
+        evaluate(self, dir)
+    }
 }

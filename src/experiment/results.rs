@@ -62,6 +62,7 @@ impl Results {
 }
 
 /// Mean and (population) standard deviation.
+#[cfg(feature = "runner")]
 pub(crate) fn mean_std(values: &[f64]) -> (f64, f64) {
     if values.is_empty() {
         return (f64::NAN, f64::NAN);
