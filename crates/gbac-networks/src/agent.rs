@@ -14,7 +14,7 @@
 //! glimpse location is reset to the centre `[0, 0]`, in both paths.
 
 use burn::module::{Module, ModuleVisitor, Param, ParamId};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 
 pub use crate::frames::Frames;
 use gbac_glimpse::FrameShape;
@@ -24,36 +24,11 @@ pub use gbac_spaces::{ActionSpec, Actions};
 use rand::Rng;
 
 use crate::NetworkError;
+pub(crate) use crate::choice::check_len;
+pub use crate::choice::{ActMode, ActionsRef};
 use crate::lstm::LstmState;
+pub use crate::lstm::{keep_mask, keep_masks};
 use crate::summary::ModelSummary;
-
-/// Borrowed stored actions, `[T * B]` indices or `[T * B, dims]` values, time-major.
-#[derive(Debug, Clone, Copy)]
-pub enum ActionsRef<'a> {
-    /// Indices.
-    Discrete(&'a [usize]),
-    /// Values, row-major.
-    Continuous(&'a [f32]),
-}
-
-impl<'a> From<&'a Actions> for ActionsRef<'a> {
-    fn from(actions: &'a Actions) -> Self {
-        match actions {
-            Actions::Discrete(a) => Self::Discrete(a),
-            Actions::Continuous { values, .. } => Self::Continuous(values),
-        }
-    }
-}
-
-/// Sample from the policies, or take their most likely outputs (evaluation).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum ActMode {
-    /// Sample actions and locations (training, the paper's test protocol).
-    #[default]
-    Sample,
-    /// Argmax action / Gaussian mean, truncated-normal mode for locations.
-    Greedy,
-}
 
 /// A model's recurrent state over a batch of envs: its LSTM states and the location each env
 /// will glimpse next (empty for models without them).
@@ -175,30 +150,6 @@ impl SequenceBatch<'_> {
     }
 }
 
-/// `1 - done` masks `[B, 1]` for each of `steps` rows of `dones` (`None` where all are 0).
-pub fn keep_masks(
-    dones: &[bool],
-    steps: usize,
-    envs: usize,
-    device: &Device,
-) -> Vec<Option<Tensor<2>>> {
-    (0..steps)
-        .map(|t| keep_mask(&dones[t * envs..(t + 1) * envs], device))
-        .collect()
-}
-
-/// `1 - done` as a `[B, 1]` tensor, or `None` when no env is done.
-pub fn keep_mask(dones: &[bool], device: &Device) -> Option<Tensor<2>> {
-    if !dones.iter().any(|&d| d) {
-        return None;
-    }
-    let keep: Vec<f32> = dones.iter().map(|&d| if d { 0.0 } else { 1.0 }).collect();
-    Some(Tensor::from_data(
-        TensorData::new(keep, [dones.len(), 1]),
-        device,
-    ))
-}
-
 /// What [`Agent::evaluate`] returns, each `[T * B]` time-major, differentiable.
 #[derive(Debug, Clone)]
 pub struct Evaluation {
@@ -276,22 +227,6 @@ pub fn param_ids<M: Module>(module: &M) -> Vec<ParamId> {
     let mut ids = Ids(Vec::new());
     module.visit(&mut ids);
     ids.0
-}
-
-/// Check a per-env or per-step input's length.
-pub(crate) fn check_len(
-    what: &'static str,
-    got: usize,
-    expected: usize,
-) -> Result<(), NetworkError> {
-    if got != expected {
-        return Err(NetworkError::Length {
-            what,
-            expected,
-            got,
-        });
-    }
-    Ok(())
 }
 
 /// The device a module's parameters live on.

@@ -7,11 +7,12 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::Rng;
 
 use crate::NetworkError;
-use crate::agent::{ActMode, ActionSpec, Actions, ActionsRef};
+use crate::choice::{ActMode, Actions, ActionsRef, check_len};
 use crate::distributions::{
     Categorical, DiagGaussian, LN_SQRT_2PI, argmax, sample_categorical, standard_normal,
 };
 use crate::init::{ACTOR_GAIN, UNIT_GAIN, linear};
+use gbac_spaces::ActionSpec;
 
 /// Actor (categorical logits or Gaussian means with a state-independent log-std initialised
 /// at 0) and critic, both linear on the same features.
@@ -181,7 +182,7 @@ impl ActorCritic {
         let values = self.value(features);
         match (self.spec, actions) {
             (ActionSpec::Discrete(k), ActionsRef::Discrete(a)) => {
-                crate::agent::check_len("actions", a.len(), n)?;
+                check_len("actions", a.len(), n)?;
                 if let Some(bad) = a.iter().find(|&&x| x >= k) {
                     return Err(NetworkError::Actions(format!(
                         "action {bad} is outside Discrete({k})"
@@ -195,7 +196,7 @@ impl ActorCritic {
                 Ok((dist.log_prob(idx), dist.entropy(), values))
             }
             (ActionSpec::Continuous(dims), ActionsRef::Continuous(a)) => {
-                crate::agent::check_len("actions", a.len(), n * dims)?;
+                check_len("actions", a.len(), n * dims)?;
                 let x = Tensor::<2>::from_data(TensorData::new(a.to_vec(), [n, dims]), &device);
                 let log_std = self
                     .log_std

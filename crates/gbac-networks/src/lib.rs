@@ -30,6 +30,7 @@
 
 pub mod agent;
 mod baselines;
+mod choice;
 pub mod cnn;
 pub mod distributions;
 mod error;
@@ -37,6 +38,7 @@ mod frames;
 pub mod fused;
 mod gbac;
 mod heads;
+mod im2col;
 pub mod init;
 pub mod lstm;
 pub mod summary;

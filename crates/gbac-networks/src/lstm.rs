@@ -20,10 +20,9 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::nn::Linear;
 use burn::tensor::activation::sigmoid;
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 
-use crate::agent::keep_mask;
 use crate::init::{UNIT_GAIN, linear};
 
 /// Configuration of a [`FusedLstm`].
@@ -274,6 +273,30 @@ fn check_rows(rows: usize, batch: usize, dones: &[bool]) -> usize {
         "LSTM input has {rows} rows, not a multiple of the state's {batch} sequences"
     );
     rows / batch
+}
+
+/// `1 - done` masks `[B, 1]` for each of `steps` rows of `dones` (`None` where all are 0).
+pub fn keep_masks(
+    dones: &[bool],
+    steps: usize,
+    envs: usize,
+    device: &Device,
+) -> Vec<Option<Tensor<2>>> {
+    (0..steps)
+        .map(|t| keep_mask(&dones[t * envs..(t + 1) * envs], device))
+        .collect()
+}
+
+/// `1 - done` as a `[B, 1]` tensor, or `None` when no env is done.
+pub fn keep_mask(dones: &[bool], device: &Device) -> Option<Tensor<2>> {
+    if !dones.iter().any(|&d| d) {
+        return None;
+    }
+    let keep: Vec<f32> = dones.iter().map(|&d| if d { 0.0 } else { 1.0 }).collect();
+    Some(Tensor::from_data(
+        TensorData::new(keep, [dones.len(), 1]),
+        device,
+    ))
 }
 
 #[cfg(test)]

@@ -23,11 +23,9 @@
 #![warn(missing_docs)]
 
 mod action;
-mod error;
 mod frame;
 
-pub use action::{Action, ActionSpace, ActionSpec, Actions};
-pub use error::SpaceError;
+pub use action::{Action, ActionSpace, ActionSpec, Actions, SpaceError};
 pub use frame::FrameShape;
 
 /// The README's examples, compiled and run as doctests.

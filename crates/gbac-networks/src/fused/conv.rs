@@ -67,7 +67,7 @@ fn images_of<'a>(images: Frames<'a>, start: usize, count: usize, per: usize) -> 
     }
 }
 
-/// The adjoint of [`crate::cnn::im2col`] for `n` images: patch gradients
+/// The adjoint of [`crate::im2col::im2col`] for `n` images: patch gradients
 /// `[n * OH * OW, C * KH * KW]` summed back onto the input `[n, C, H, W]` (`out`, zeroed).
 fn col2im_into(cols: &[f32], d: &ConvDims, n: usize, out: &mut [f32]) {
     let [oh, ow] = d.out_hw();
@@ -208,7 +208,7 @@ pub(crate) fn forward(d: &ConvDims, images: Frames<'_>, w: &[f32], b: &[f32]) ->
                 o_all.range(start * o * p, n * o * p),
             )
         };
-        crate::cnn::im2col_slice(
+        crate::im2col::im2col_slice(
             images_of(images, start, n, per),
             [n, d.c, d.h, d.w],
             d.kernel,
