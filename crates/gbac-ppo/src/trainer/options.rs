@@ -14,7 +14,7 @@ pub enum ProgressMode {
     Silent,
 }
 
-/// How often the trainer writes `latest.ckpt` during a call to [`Trainer::train_until`]. It
+/// How often the trainer writes `latest.ckpt` during a call to [`Trainer::train_until`](super::Trainer::train_until). It
 /// is always written at the end of the call and when a stop request ends it; `best.ckpt` on a
 /// new best 100-episode average, at most once per this interval too (a newer best inside
 /// the interval is written with the next checkpoint, at the end or on a stop).
@@ -87,7 +87,7 @@ impl std::str::FromStr for CheckpointEvery {
     }
 }
 
-/// How a call to [`Trainer::train`] ended.
+/// How a call to [`Trainer::train`](super::Trainer::train) ended.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainSummary {
     /// Updates done in total.
