@@ -113,9 +113,19 @@ fn a_second_ale_game_trains_resumes_and_is_tested() {
 #[test]
 fn unknown_and_misplaced_ids_are_clear_errors() {
     // Without a game, and a game on another example, say what to do (no Python needed).
-    let exp = atari(&[]).run.experiment(Game::Atari).unwrap();
-    let err = exp.validate().unwrap_err().to_string();
+    let err = atari(&[])
+        .run
+        .experiment(Game::Atari)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("names its game: --env-id"), "{err}");
+    let mut unnamed = Experiment::new(Game::Atari, Algo::Gbac);
+    let err = unnamed.validate().unwrap_err().to_string();
     assert!(err.contains("needs --env-id"), "{err}");
+    // A game without its action count builds no model (no silent default).
+    unnamed.env_id = Some("BreakoutNoFrameskip-v4".into());
+    let err = unnamed.summary().unwrap_err().to_string();
+    assert!(err.contains("action count"), "{err}");
     let pong = Cli::try_parse_from(["pong", "--env-id", "BreakoutNoFrameskip-v4"])
         .unwrap()
         .run

@@ -44,7 +44,7 @@ fn ppo_random_has_the_paper_codes_glimpse_features() {
         .experiment(Game::Pong)
         .unwrap();
     assert_eq!(pong.random_h_g, Some(512));
-    let (gbac, _, _) = pong.model_presets();
+    let (gbac, _, _) = pong.model_presets().unwrap();
     assert_eq!(pong.random_config(&gbac).h_g, 512);
     // 3,488 + 32,832 conv, 1600 x 512 + 512 FC, LSTM(512, 128) 328,704, heads 903.
     assert_eq!(pong.summary().unwrap().total(), 1_185_639);

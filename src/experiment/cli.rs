@@ -268,9 +268,7 @@ impl RunArgs {
             None => Experiment::new(game, self.algo.unwrap_or(Algo::Gbac)),
         };
         self.apply(&mut exp);
-        if game == Game::Atari && exp.env_id.is_some() {
-            exp.ask_num_actions()?;
-        }
+        exp.ask_num_actions()?;
         Ok(exp)
     }
 

@@ -272,7 +272,7 @@ impl Experiment {
     pub fn with_model<T: ModelTask>(&self, task: T) -> Result<T::Output> {
         let device = self.device.device()?.autodiff();
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(self.train.seed ^ 0x6762_6163_696e_6974);
-        let (gbac, ppo_lstm, ppo) = self.model_presets();
+        let (gbac, ppo_lstm, ppo) = self.model_presets()?;
         match self.algo {
             Algo::Gbac => task.run(gbac.init_with_rng(&mut rng, &device)?, self),
             Algo::PpoRandom => task.run(
@@ -291,7 +291,7 @@ impl Experiment {
     /// use gbac::experiment::{Algo, Experiment, Game};
     ///
     /// let pong = Experiment::new(Game::Pong, Algo::PpoRandom);
-    /// let (gbac, _, _) = pong.model_presets();
+    /// let (gbac, _, _) = pong.model_presets().unwrap();
     /// assert_eq!((gbac.h_g, pong.random_config(&gbac).h_g), (384, 512));
     /// ```
     pub fn random_config(&self, gbac: &GbacConfig) -> PpoRandomConfig {
@@ -305,11 +305,14 @@ impl Experiment {
     /// The models' configurations for this game, frame and retina: the networks' presets
     /// (Catch the small ones, CarRacing GBAC's `h_g` 512), GBAC's with this experiment's
     /// sigma settings. PPO Random's is [`random_config`](Self::random_config) of GBAC's.
-    pub fn model_presets(&self) -> (GbacConfig, PpoLstmConfig, PpoConfig) {
+    ///
+    /// # Errors
+    /// A [`Game::Atari`] experiment whose action count is not known (see
+    /// [`actions`](Self::actions)).
+    pub fn model_presets(&self) -> Result<(GbacConfig, PpoLstmConfig, PpoConfig)> {
         let frame = self.game.frame(self.resize);
         let retina = RetinaConfig::new(self.glimpse, self.patches);
-        // An Atari experiment without its action count fails validate() first.
-        let actions = self.actions().unwrap_or(ActionSpec::Discrete(1));
+        let actions = self.actions()?;
         let stacked = frame.with_channels(4 * frame.channels);
         let (gbac, ppo_lstm, ppo) = match self.game {
             Game::Catch => (
@@ -335,7 +338,7 @@ impl Experiment {
             .with_location_sigma(self.location_sigma)
             .with_learn_location_sigma(self.learn_location_sigma)
             .with_detach_locator_input(self.detach_locator_input);
-        (gbac, ppo_lstm, ppo)
+        Ok((gbac, ppo_lstm, ppo))
     }
 
     /// `num_envs` environments of the game, with the model's frame stacking.

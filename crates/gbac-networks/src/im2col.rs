@@ -17,7 +17,7 @@ pub(crate) fn im2col(
     (out, hw)
 }
 
-/// [`im2col`] into `out` (cleared first), so a caller can reuse a buffer.
+/// [`im2col`] into `out` (resized to the patches), so a caller can reuse a buffer.
 pub(crate) fn im2col_into(
     images: Frames<'_>,
     shape: [usize; 4],
@@ -25,9 +25,30 @@ pub(crate) fn im2col_into(
     stride: [usize; 2],
     out: &mut Vec<f32>,
 ) -> [usize; 2] {
+    let [n, c, h, w] = shape;
+    let (oh, ow) = (
+        (h - kernel[0]) / stride[0] + 1,
+        (w - kernel[1]) / stride[1] + 1,
+    );
     out.clear();
+    out.resize(n * oh * ow * c * kernel[0] * kernel[1], 0.0);
+    im2col_slice(images, shape, kernel, stride, out);
+    [oh, ow]
+}
+
+/// [`im2col`] into a slice of exactly `N * OH * OW * C * KH * KW` values.
+///
+/// # Panics
+/// If `out` has another length.
+pub(crate) fn im2col_slice(
+    images: Frames<'_>,
+    shape: [usize; 4],
+    kernel: [usize; 2],
+    stride: [usize; 2],
+    out: &mut [f32],
+) {
     match images {
-        Frames::U8(v) => im2col_of(
+        Frames::U8(v) => fill(
             v,
             |p| f32::from(p) * (1.0 / 255.0),
             shape,
@@ -35,77 +56,22 @@ pub(crate) fn im2col_into(
             stride,
             out,
         ),
-        Frames::F32(v) => im2col_of(v, |x| x, shape, kernel, stride, out),
-    }
-}
-
-/// [`im2col`] into a slice of exactly `N * OH * OW * C * KH * KW` values.
-///
-/// # Panics
-/// If `out` has another length.
-#[cfg(feature = "flex")]
-pub(crate) fn im2col_slice(
-    images: Frames<'_>,
-    [n, c, h, w]: [usize; 4],
-    [kh, kw]: [usize; 2],
-    [sh, sw]: [usize; 2],
-    out: &mut [f32],
-) {
-    fn fill<T: Copy>(
-        src: &[T],
-        value: impl Fn(T) -> f32,
-        [n, c, h, w]: [usize; 4],
-        [kh, kw]: [usize; 2],
-        [sh, sw]: [usize; 2],
-        out: &mut [f32],
-    ) {
-        let (oh, ow) = ((h - kh) / sh + 1, (w - kw) / sw + 1);
-        assert_eq!(out.len(), n * oh * ow * c * kh * kw, "im2col: output size");
-        let mut at = 0;
-        for img in 0..n {
-            for oy in 0..oh {
-                for ox in 0..ow {
-                    for ch in 0..c {
-                        let plane = (img * c + ch) * h * w;
-                        for ky in 0..kh {
-                            let base = plane + (oy * sh + ky) * w + ox * sw;
-                            out[at..at + kw]
-                                .iter_mut()
-                                .zip(&src[base..base + kw])
-                                .for_each(|(o, &p)| *o = value(p));
-                            at += kw;
-                        }
-                    }
-                }
-            }
-        }
-    }
-    let shape = [n, c, h, w];
-    match images {
-        Frames::U8(v) => fill(
-            v,
-            |p| f32::from(p) * (1.0 / 255.0),
-            shape,
-            [kh, kw],
-            [sh, sw],
-            out,
-        ),
-        Frames::F32(v) => fill(v, |x| x, shape, [kh, kw], [sh, sw], out),
+        Frames::F32(v) => fill(v, |x| x, shape, kernel, stride, out),
     }
 }
 
 /// [`im2col`] for one pixel type, so the conversion inlines into the copy loop.
-fn im2col_of<T: Copy>(
+fn fill<T: Copy>(
     src: &[T],
     value: impl Fn(T) -> f32,
     [n, c, h, w]: [usize; 4],
     [kh, kw]: [usize; 2],
     [sh, sw]: [usize; 2],
-    out: &mut Vec<f32>,
-) -> [usize; 2] {
+    out: &mut [f32],
+) {
     let (oh, ow) = ((h - kh) / sh + 1, (w - kw) / sw + 1);
-    let cols = c * kh * kw;
-    out.reserve(n * oh * ow * cols);
+    assert_eq!(out.len(), n * oh * ow * c * kh * kw, "im2col: output size");
+    let mut at = 0;
     for img in 0..n {
         for oy in 0..oh {
             for ox in 0..ow {
@@ -113,11 +79,14 @@ fn im2col_of<T: Copy>(
                     let plane = (img * c + ch) * h * w;
                     for ky in 0..kh {
                         let base = plane + (oy * sh + ky) * w + ox * sw;
-                        out.extend(src[base..base + kw].iter().map(|&p| value(p)));
+                        out[at..at + kw]
+                            .iter_mut()
+                            .zip(&src[base..base + kw])
+                            .for_each(|(o, &p)| *o = value(p));
+                        at += kw;
                     }
                 }
             }
         }
     }
-    [oh, ow]
 }
