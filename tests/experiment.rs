@@ -36,6 +36,34 @@ fn pong_with_no_flags_is_the_papers_gbac() {
     assert_eq!(car.summary().unwrap().total(), 2_244_393);
 }
 
+/// The rollout's parts are a setting of the run (1 by default, so old runs and the
+/// examples' numbers are unchanged); the overlap is an option of how it runs.
+#[test]
+fn act_parts_are_a_setting_and_the_overlap_an_option() {
+    let exp = parse(&[]).run.experiment(Game::Pong).unwrap();
+    assert_eq!(exp.train.act_parts, 1);
+    assert!(parse(&[]).run.options().unwrap().overlap);
+    let cli = parse(&["--act-parts", "2", "--no-overlap"]);
+    assert_eq!(cli.run.experiment(Game::Pong).unwrap().train.act_parts, 2);
+    assert!(!cli.run.options().unwrap().overlap);
+    // A run saved before the setting (no field) acts on its envs at once.
+    let mut json = serde_json::to_value(&exp).unwrap();
+    json["train"].as_object_mut().unwrap().remove("act_parts");
+    let old: Experiment = serde_json::from_value(json).unwrap();
+    assert_eq!(old.train.act_parts, 1);
+    let err = parse(&["--act-parts", "9"])
+        .run
+        .experiment(Game::Pong)
+        .unwrap()
+        .validate()
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("--act-parts (9) is more than --num-envs (8)"),
+        "{err}"
+    );
+}
+
 #[test]
 fn ppo_random_has_the_paper_codes_glimpse_features() {
     // The paper's code ends PPO Random's glimpse network in an FC of 512 on every game.

@@ -120,7 +120,8 @@ pub struct RunArgs {
     pub run_dir: Option<PathBuf>,
     /// Continue the run in --run-dir with the settings it was started with; only
     /// --total-steps (to extend or shorten it), --eval-episodes, --checkpoint-every,
-    /// --env-timeout and --no-tensorboard may change, other flags must match the run.
+    /// --env-timeout, --no-tensorboard and --no-overlap may change, other flags must match
+    /// the run.
     #[arg(long)]
     pub resume: bool,
     /// How often to write latest.ckpt: updates (`10`) or a duration (`90s`, `5m`, `1h`);
@@ -134,6 +135,10 @@ pub struct RunArgs {
     /// beside metrics.jsonl: `tensorboard --logdir runs`).
     #[arg(long)]
     pub no_tensorboard: bool,
+    /// Step the envs and run the model one after the other instead of overlapped (the
+    /// numbers are the same; only the time differs).
+    #[arg(long)]
+    pub no_overlap: bool,
     /// Test episodes of the best checkpoint after training.
     #[arg(long)]
     pub eval_episodes: Option<usize>,
@@ -161,6 +166,12 @@ pub struct RunArgs {
     /// not depend on the machine; 1 is the one-thread update.
     #[arg(long)]
     pub update_shards: Option<usize>,
+    /// Parts the envs are acted on in during a rollout (default 1: all at once). With 2 and
+    /// a worker per part, one part steps while the model acts on the other; that pays only
+    /// where the workers and the learner have cores of their own (on 2 cores it cost
+    /// 4-15%). Fixed per run: the numbers do not depend on the overlap.
+    #[arg(long)]
+    pub act_parts: Option<usize>,
     /// Learning rate of the action, critic and glimpse parameters.
     #[arg(long, allow_negative_numbers = true)]
     pub learning_rate: Option<f64>,
@@ -288,6 +299,7 @@ impl RunArgs {
             checkpoint_every: self.checkpoint_every.unwrap_or_default(),
             env_timeout,
             tensorboard: !self.no_tensorboard,
+            overlap: !self.no_overlap,
         })
     }
 
@@ -340,6 +352,7 @@ impl RunArgs {
             num_minibatches => t.num_minibatches,
             update_epochs => t.update_epochs,
             update_shards => t.update_shards,
+            act_parts => t.act_parts,
             learning_rate => t.learning_rate,
             loc_learning_rate => t.loc_learning_rate,
             clip_coef => t.clip_coef,
@@ -690,6 +703,9 @@ fn run_all(
         }
         if !options.tensorboard {
             args.push("--no-tensorboard".into());
+        }
+        if !options.overlap {
+            args.push("--no-overlap".into());
         }
         println!(
             "started {} (log: {})",

@@ -53,7 +53,9 @@ impl Game {
     pub fn train_config(self) -> TrainConfig {
         match self {
             // The update on both cores (`update_shards`); the native tasks' small runs keep
-            // the one-thread update, so their results equal earlier versions'.
+            // the one-thread update, so their results equal earlier versions'. The envs are
+            // acted on at once (`act_parts` 1): overlapping two halves with the model did
+            // not pay on a 2-core machine (docs/networks.md).
             Self::Pong => TrainConfig {
                 total_timesteps: 15_000_000,
                 update_shards: 2,

@@ -543,6 +543,10 @@ pub struct RunOptions {
     /// Keep a TensorBoard event file in the run directory (default on; `--no-tensorboard`
     /// turns it off; see [`gbac_ppo::tensorboard`]).
     pub tensorboard: bool,
+    /// Step one part of the envs while the model acts on the next
+    /// ([`TrainConfig::act_parts`], [`gbac_ppo::Trainer::with_overlap`]; default on,
+    /// `--no-overlap` turns it off). The numbers are the same either way.
+    pub overlap: bool,
 }
 
 impl Default for RunOptions {
@@ -551,6 +555,7 @@ impl Default for RunOptions {
             checkpoint_every: CheckpointEvery::default(),
             env_timeout: None,
             tensorboard: true,
+            overlap: true,
         }
     }
 }
@@ -564,6 +569,7 @@ pub fn flag_of(field: &str) -> Option<&'static str> {
         "num_minibatches" => "--num-minibatches",
         "update_epochs" => "--update-epochs",
         "update_shards" => "--update-shards",
+        "act_parts" => "--act-parts",
         "learning_rate" => "--learning-rate",
         "loc_learning_rate" => "--loc-learning-rate",
         "clip_coef" => "--clip-coef",

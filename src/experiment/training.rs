@@ -205,7 +205,8 @@ impl Experiment {
                 }
                 .with_progress(ProgressMode::Auto)
                 .with_checkpoint_every(self.options.checkpoint_every)
-                .with_tensorboard(self.options.tensorboard);
+                .with_tensorboard(self.options.tensorboard)
+                .with_overlap(self.options.overlap);
                 // The runner: SIGINT / SIGTERM stop after this update, with a checkpoint.
                 #[cfg(feature = "runner")]
                 let _stop = super::signals::StopGuard::install(trainer.stop_handle())?;

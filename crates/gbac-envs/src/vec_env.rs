@@ -1,12 +1,13 @@
 //! Vectorised stepping: N environments stepped together into one contiguous buffer.
 
+use std::ops::Range;
 use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
 use crate::env::{Env, Info};
 use crate::error::EnvError;
-use crate::space::{ActionSpace, Actions, FrameShape};
+use crate::space::{Action, ActionSpace, Actions, FrameShape};
 
 /// What [`VecEnv::step`] returns: one entry per environment, observations in one
 /// contiguous `[N, C, H, W]` buffer.
@@ -48,6 +49,41 @@ impl<'a> VecStep<'a> {
     pub fn num_envs(&self) -> usize {
         self.rewards.len()
     }
+
+    /// The same step of the environments `part` alone (index 0 is environment
+    /// `part.start`).
+    ///
+    /// # Panics
+    /// If `part` is not inside the batch.
+    ///
+    /// ```
+    /// use gbac_envs::native::{Catch, CatchConfig};
+    /// use gbac_envs::{Actions, ThreadedVecEnv, VecEnv};
+    ///
+    /// # fn main() -> Result<(), gbac_envs::EnvError> {
+    /// let envs = (0..4).map(|_| Catch::new(CatchConfig::default())).collect::<Result<_, _>>()?;
+    /// let mut envs = ThreadedVecEnv::new(envs)?;
+    /// envs.reset(7)?;
+    /// let step = envs.step(&Actions::Discrete(vec![0, 1, 2, 1]))?;
+    /// let part = step.part(2..4);
+    /// assert_eq!(part.num_envs(), 2);
+    /// assert_eq!(part.observations, &step.observations[2 * 210 * 160..]);
+    /// # Ok(())
+    /// # }
+    /// ```
+    pub fn part(&self, part: Range<usize>) -> VecStep<'a> {
+        let frames = part.start * self.frame_len..part.end * self.frame_len;
+        VecStep {
+            observations: &self.observations[frames.clone()],
+            rewards: &self.rewards[part.clone()],
+            terminated: &self.terminated[part.clone()],
+            truncated: &self.truncated[part.clone()],
+            infos: &self.infos[part.clone()],
+            final_observations: &self.final_observations[frames],
+            has_final: &self.has_final[part],
+            frame_len: self.frame_len,
+        }
+    }
 }
 
 /// A batch of environments stepped together.
@@ -81,6 +117,51 @@ pub trait VecEnv {
 
     /// The current frames, `[N, C, H, W]`.
     fn observations(&self) -> &[u8];
+
+    /// Whether [`step_begin`](VecEnv::step_begin) of each of `parts` (disjoint ranges of
+    /// environments) returns before their step is done, so that the caller can work while
+    /// they step: true for batches whose environments step elsewhere (the Python bridge's
+    /// worker processes, when no worker hosts environments of two parts). `false` (the
+    /// default) for batches that step on the calling thread; their
+    /// [`step_begin`](VecEnv::step_begin) may still work, stepping at once.
+    ///
+    /// Stepping in parts never changes what the environments do: each one's trajectory
+    /// depends only on its own actions.
+    fn steps_apart(&self, parts: &[Range<usize>]) -> bool {
+        let _ = parts;
+        false
+    }
+
+    /// Starts the step of the environments `part` with `actions` (one per environment of
+    /// the part), to be finished by [`step_end`](VecEnv::step_end) of the same part; other
+    /// parts may be begun and ended meanwhile. Same-step autoreset as
+    /// [`step`](VecEnv::step).
+    ///
+    /// # Errors
+    /// The default: [`EnvError::Config`], this batch steps only as a whole. Otherwise
+    /// [`step`](VecEnv::step)'s errors, a part outside the batch, and a part begun
+    /// twice or overlapping one in flight.
+    fn step_begin(&mut self, part: Range<usize>, actions: &Actions) -> Result<(), EnvError> {
+        let _ = (part, actions);
+        Err(EnvError::Config(
+            "this VecEnv steps all its envs at once: call step".into(),
+        ))
+    }
+
+    /// Waits for the step [`step_begin`](VecEnv::step_begin) started for `part` and
+    /// returns it, a [`VecStep`] of the part's environments (index 0 is environment
+    /// `part.start`); [`observations`](VecEnv::observations) then shows the part's new
+    /// frames.
+    ///
+    /// # Errors
+    /// The step's errors (after which the batch must be reset), and a part that was not
+    /// begun.
+    fn step_end(&mut self, part: Range<usize>) -> Result<VecStep<'_>, EnvError> {
+        let _ = part;
+        Err(EnvError::Config(
+            "this VecEnv steps all its envs at once: call step".into(),
+        ))
+    }
 
     /// Every environment's state and the current frames as bytes, so a checkpoint can
     /// resume the batch exactly; `None` (the default) when some environment cannot be saved.
@@ -135,14 +216,13 @@ const PARALLEL_MIN_WORK: Duration = Duration::from_micros(200);
 /// Steps environment `i` with its action, autoresetting it at the end of an episode.
 fn step_slot<E: Env>(
     env: &mut E,
-    actions: &Actions,
-    i: usize,
+    action: Action<'_>,
     obs: &mut [u8],
     last: &mut [u8],
     slot: &mut Slot,
 ) -> Result<(), EnvError> {
     let start = Instant::now();
-    let step = env.step(actions.get(i))?;
+    let step = env.step(action)?;
     *slot = Slot {
         reward: step.reward,
         terminated: step.terminated,
@@ -196,6 +276,8 @@ pub struct ThreadedVecEnv<E> {
     parallelism: Parallelism,
     /// Environment time of the last step, summed over the batch.
     last_work: Duration,
+    /// Parts stepped by [`VecEnv::step_begin`] whose [`VecEnv::step_end`] is to come.
+    begun: Vec<Range<usize>>,
 }
 
 impl<E: Env> ThreadedVecEnv<E> {
@@ -235,6 +317,7 @@ impl<E: Env> ThreadedVecEnv<E> {
             is_reset: false,
             parallelism: Parallelism::Auto,
             last_work: Duration::ZERO,
+            begun: Vec::new(),
         })
     }
 
@@ -263,6 +346,95 @@ impl<E: Env> ThreadedVecEnv<E> {
     pub fn into_envs(self) -> Vec<E> {
         self.envs
     }
+
+    /// Steps the environments `part` with `actions` (one per environment of the part),
+    /// resetting those whose episode ends, and returns their step (index 0 is environment
+    /// `part.start`); the other environments are left as they are. Each environment's
+    /// trajectory is the same whether the batch steps whole or in parts.
+    ///
+    /// # Errors
+    /// [`VecEnv::step`]'s, and a part outside the batch.
+    pub fn step_part(
+        &mut self,
+        part: Range<usize>,
+        actions: &Actions,
+    ) -> Result<VecStep<'_>, EnvError> {
+        self.step_range(part.clone(), actions)?;
+        Ok(self.view(part))
+    }
+
+    fn step_range(&mut self, part: Range<usize>, actions: &Actions) -> Result<(), EnvError> {
+        if !self.is_reset {
+            return Err(EnvError::NotReset);
+        }
+        let n = self.envs.len();
+        if part.start > part.end || part.end > n {
+            return Err(EnvError::Config(format!(
+                "envs {part:?} are not a part of this batch of {n}"
+            )));
+        }
+        if actions.len() != part.len() {
+            return Err(EnvError::ActionCount {
+                got: actions.len(),
+                expected: part.len(),
+            });
+        }
+        let frame_len = self.spec.len();
+        let frames = part.start * frame_len..part.end * frame_len;
+        let parallel = self.steps_in_parallel() && part.len() > 1;
+        self.is_reset = false;
+        let envs = &mut self.envs[part.clone()];
+        let observations = &mut self.observations[frames.clone()];
+        let finals = &mut self.final_observations[frames];
+        let slots = &mut self.slots[part.clone()];
+        if !parallel {
+            envs.iter_mut()
+                .zip(observations.chunks_exact_mut(frame_len))
+                .zip(finals.chunks_exact_mut(frame_len))
+                .zip(slots.iter_mut())
+                .enumerate()
+                .try_for_each(|(i, (((env, obs), last), slot))| {
+                    step_slot(env, actions.get(i), obs, last, slot)
+                })?;
+        } else {
+            envs.par_iter_mut()
+                .zip(observations.par_chunks_exact_mut(frame_len))
+                .zip(finals.par_chunks_exact_mut(frame_len))
+                .zip(slots.par_iter_mut())
+                .enumerate()
+                .try_for_each(|(i, (((env, obs), last), slot))| {
+                    step_slot(env, actions.get(i), obs, last, slot)
+                })?;
+        }
+        // The work of the whole batch's last step: a part's time stands in for the rest.
+        let mut work = Duration::ZERO;
+        for i in part.clone() {
+            let slot = self.slots[i];
+            work += slot.work;
+            self.rewards[i] = slot.reward;
+            self.terminated[i] = slot.terminated;
+            self.truncated[i] = slot.truncated;
+            self.infos[i] = slot.info;
+            self.has_final[i] = slot.has_final;
+        }
+        self.last_work = work.mul_f64(n as f64 / part.len().max(1) as f64);
+        self.is_reset = true;
+        Ok(())
+    }
+
+    fn view(&self, part: Range<usize>) -> VecStep<'_> {
+        VecStep {
+            observations: &self.observations,
+            rewards: &self.rewards,
+            terminated: &self.terminated,
+            truncated: &self.truncated,
+            infos: &self.infos,
+            final_observations: &self.final_observations,
+            has_final: &self.has_final,
+            frame_len: self.spec.len(),
+        }
+        .part(part)
+    }
 }
 
 impl<E: Env> VecEnv for ThreadedVecEnv<E> {
@@ -280,6 +452,7 @@ impl<E: Env> VecEnv for ThreadedVecEnv<E> {
 
     fn reset(&mut self, seed: u64) -> Result<&[u8], EnvError> {
         self.is_reset = false;
+        self.begun.clear();
         let frame_len = self.spec.len();
         let reset_one = |(i, (env, obs)): (usize, (&mut E, &mut [u8]))| {
             let reset = env.reset(Some(seed.wrapping_add(i as u64)))?;
@@ -305,59 +478,42 @@ impl<E: Env> VecEnv for ThreadedVecEnv<E> {
     }
 
     fn step(&mut self, actions: &Actions) -> Result<VecStep<'_>, EnvError> {
-        if !self.is_reset {
-            return Err(EnvError::NotReset);
+        if !self.begun.is_empty() {
+            return Err(EnvError::Config(format!(
+                "envs {:?} were begun with step_begin: end them with step_end before a \
+                 whole step",
+                self.begun[0]
+            )));
         }
         let n = self.envs.len();
-        if actions.len() != n {
-            return Err(EnvError::ActionCount {
-                got: actions.len(),
-                expected: n,
-            });
+        self.step_range(0..n, actions)?;
+        Ok(self.view(0..n))
+    }
+
+    fn step_begin(&mut self, part: Range<usize>, actions: &Actions) -> Result<(), EnvError> {
+        if let Some(other) = self
+            .begun
+            .iter()
+            .find(|b| b.start < part.end && part.start < b.end)
+        {
+            return Err(EnvError::Config(format!(
+                "envs {part:?} overlap envs {other:?}, begun and not yet ended: end a part \
+                 before beginning its envs again"
+            )));
         }
-        let frame_len = self.spec.len();
-        self.is_reset = false;
-        if !self.steps_in_parallel() {
-            self.envs
-                .iter_mut()
-                .zip(self.observations.chunks_exact_mut(frame_len))
-                .zip(self.final_observations.chunks_exact_mut(frame_len))
-                .zip(self.slots.iter_mut())
-                .enumerate()
-                .try_for_each(|(i, (((env, obs), last), slot))| {
-                    step_slot(env, actions, i, obs, last, slot)
-                })?;
-        } else {
-            self.envs
-                .par_iter_mut()
-                .zip(self.observations.par_chunks_exact_mut(frame_len))
-                .zip(self.final_observations.par_chunks_exact_mut(frame_len))
-                .zip(self.slots.par_iter_mut())
-                .enumerate()
-                .try_for_each(|(i, (((env, obs), last), slot))| {
-                    step_slot(env, actions, i, obs, last, slot)
-                })?;
-        }
-        self.last_work = Duration::ZERO;
-        for (i, slot) in self.slots.iter().enumerate() {
-            self.last_work += slot.work;
-            self.rewards[i] = slot.reward;
-            self.terminated[i] = slot.terminated;
-            self.truncated[i] = slot.truncated;
-            self.infos[i] = slot.info;
-            self.has_final[i] = slot.has_final;
-        }
-        self.is_reset = true;
-        Ok(VecStep {
-            observations: &self.observations,
-            rewards: &self.rewards,
-            terminated: &self.terminated,
-            truncated: &self.truncated,
-            infos: &self.infos,
-            final_observations: &self.final_observations,
-            has_final: &self.has_final,
-            frame_len,
-        })
+        self.step_range(part.clone(), actions)?;
+        self.begun.push(part);
+        Ok(())
+    }
+
+    fn step_end(&mut self, part: Range<usize>) -> Result<VecStep<'_>, EnvError> {
+        let Some(k) = self.begun.iter().position(|b| *b == part) else {
+            return Err(EnvError::Config(format!(
+                "envs {part:?} were not begun: call step_begin for them first"
+            )));
+        };
+        self.begun.swap_remove(k);
+        Ok(self.view(part))
     }
 
     fn observations(&self) -> &[u8] {
@@ -388,6 +544,7 @@ impl<E: Env> VecEnv for ThreadedVecEnv<E> {
                 self.observations.len()
             )));
         }
+        self.begun.clear();
         for (env, s) in self.envs.iter_mut().zip(&states) {
             env.load_state(s)?;
         }
@@ -420,6 +577,18 @@ impl<V: VecEnv + ?Sized> VecEnv for Box<V> {
 
     fn observations(&self) -> &[u8] {
         (**self).observations()
+    }
+
+    fn steps_apart(&self, parts: &[Range<usize>]) -> bool {
+        (**self).steps_apart(parts)
+    }
+
+    fn step_begin(&mut self, part: Range<usize>, actions: &Actions) -> Result<(), EnvError> {
+        (**self).step_begin(part, actions)
+    }
+
+    fn step_end(&mut self, part: Range<usize>) -> Result<VecStep<'_>, EnvError> {
+        (**self).step_end(part)
     }
 
     fn save_state(&self) -> Option<Vec<u8>> {

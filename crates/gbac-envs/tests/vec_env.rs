@@ -219,3 +219,99 @@ fn auto_parallelism_keeps_cheap_batches_on_the_calling_thread() {
             .steps_in_parallel()
     );
 }
+
+/// What one env of a batch saw over a run, stepped whole or in parts: frames, rewards,
+/// terminal flags and final frames, env by env.
+type Trace = Vec<Vec<u8>>;
+
+fn record(trace: &mut Trace, first: usize, step: &gbac_envs::VecStep<'_>) {
+    let len = step.observations.len() / step.num_envs();
+    for k in 0..step.num_envs() {
+        let t = &mut trace[first + k];
+        t.extend_from_slice(&step.observations[k * len..(k + 1) * len]);
+        t.extend_from_slice(&step.rewards[k].to_le_bytes());
+        t.push(u8::from(step.terminated[k]));
+        t.extend_from_slice(step.final_observation(k).unwrap_or(&[]));
+    }
+}
+
+/// Stepping a batch in parts, begun and ended in the order an overlapping rollout uses
+/// (a part is begun again only once ended, the other part in flight meanwhile), leaves
+/// every env on the trajectory stepping it whole gives.
+#[test]
+fn stepping_in_parts_leaves_each_env_on_its_trajectory() {
+    let n = 5;
+    let config = CatchConfig {
+        num_balls: 2,
+        ..CatchConfig::default()
+    };
+    let make = || {
+        let envs = (0..n).map(|_| Catch::new(config).unwrap()).collect();
+        ThreadedVecEnv::new(envs).unwrap()
+    };
+    let action = |t: usize, i: usize| (t * 7 + i * 5) % 3;
+    let (mut whole, mut parts) = (make(), make());
+    whole.reset(9).unwrap();
+    parts.reset(9).unwrap();
+    let (mut a, mut b) = (vec![Vec::new(); n], vec![Vec::new(); n]);
+    let halves = [0..2, 2..n];
+    for t in 0..200 {
+        let step = whole
+            .step(&Actions::Discrete((0..n).map(|i| action(t, i)).collect()))
+            .unwrap();
+        record(&mut a, 0, &step);
+        for half in &halves {
+            let acts = Actions::Discrete(half.clone().map(|i| action(t, i)).collect());
+            if t % 2 == 0 {
+                parts.step_begin(half.clone(), &acts).unwrap();
+            } else {
+                let step = parts.step_part(half.clone(), &acts).unwrap();
+                record(&mut b, half.start, &step);
+            }
+        }
+        if t % 2 == 0 {
+            for half in halves.iter().rev() {
+                let step = parts.step_end(half.clone()).unwrap();
+                record(&mut b, half.start, &step);
+            }
+        }
+        assert_eq!(whole.observations(), parts.observations(), "step {t}");
+    }
+    assert_eq!(a, b);
+    assert!(
+        !parts.steps_apart(&halves),
+        "a native batch steps on the caller's thread"
+    );
+}
+
+#[test]
+fn parts_are_checked() {
+    let mut envs = scripted(4, 10);
+    let two = Actions::Discrete(vec![0, 1]);
+    assert!(matches!(
+        envs.step_begin(0..2, &two),
+        Err(EnvError::NotReset)
+    ));
+    envs.reset(0).unwrap();
+    envs.step_begin(0..2, &two).unwrap();
+    let err = envs.step_begin(1..3, &two).unwrap_err().to_string();
+    assert!(err.contains("overlap envs 0..2"), "{err}");
+    let err = envs
+        .step(&Actions::Discrete(vec![0; 4]))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("end them with step_end"), "{err}");
+    let err = envs.step_end(2..4).unwrap_err().to_string();
+    assert!(err.contains("were not begun"), "{err}");
+    assert!(matches!(
+        envs.step_begin(2..4, &Actions::Discrete(vec![0])),
+        Err(EnvError::ActionCount {
+            got: 1,
+            expected: 2
+        })
+    ));
+    let err = envs.step_part(3..6, &two).unwrap_err().to_string();
+    assert!(err.contains("not a part of this batch of 4"), "{err}");
+    assert_eq!(envs.step_end(0..2).unwrap().num_envs(), 2);
+    envs.step(&Actions::Discrete(vec![0; 4])).unwrap();
+}

@@ -1,5 +1,6 @@
 //! Bridged games stepped together.
 
+use std::ops::Range;
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use gbac_envs::{
@@ -17,6 +18,11 @@ use crate::worker::Worker;
 /// and life resets) go to their env's worker on their own. Semantics are
 /// [`VecEnv`]'s: same-step autoreset, env `i` seeded `seed + i`.
 ///
+/// Parts of the batch can step while the caller works ([`VecEnv::step_begin`] sends their
+/// workers the actions and returns, [`VecEnv::step_end`] reads the replies): each worker
+/// takes one request at a time, so [`VecEnv::steps_apart`] holds for parts that no worker
+/// hosts envs of two of. The workers wait for requests blocked in a read, not spinning.
+///
 /// Dropping the batch stops its workers.
 pub struct GymVecEnv {
     inner: ThreadedVecEnv<Box<dyn Env>>,
@@ -24,6 +30,8 @@ pub struct GymVecEnv {
     /// Per worker: the envs it hosts, as (env index, slot).
     hosted: Vec<Vec<(usize, u32)>>,
     is_reset: bool,
+    /// Parts begun by [`VecEnv::step_begin`]: the envs, their actions, the workers sent them.
+    in_flight: Vec<(Range<usize>, Actions, Vec<usize>)>,
 }
 
 impl std::fmt::Debug for GymVecEnv {
@@ -60,6 +68,7 @@ impl GymVecEnv {
             workers,
             hosted,
             is_reset: false,
+            in_flight: Vec::new(),
         })
     }
 
@@ -78,52 +87,107 @@ impl GymVecEnv {
         self.inner.envs()
     }
 
-    fn check(&self, actions: &Actions) -> Result<(), EnvError> {
+    fn check(&self, part: &Range<usize>, actions: &Actions) -> Result<(), EnvError> {
         let n = self.inner.num_envs();
-        if actions.len() != n {
+        if part.start > part.end || part.end > n {
+            return Err(EnvError::Config(format!(
+                "envs {part:?} are not a part of this batch of {n}"
+            )));
+        }
+        if actions.len() != part.len() {
             return Err(EnvError::ActionCount {
                 got: actions.len(),
-                expected: n,
+                expected: part.len(),
             });
         }
         if !self.is_reset {
             return Err(EnvError::NotReset);
         }
         let space = self.inner.action_space();
-        (0..n).try_for_each(|i| check_action(space, actions.get(i)))?;
+        (0..part.len()).try_for_each(|i| check_action(space, actions.get(i)))?;
         Ok(())
     }
 
-    /// Runs every env's step in its worker, all workers at once. Every worker that was
-    /// sent its message has its reply read, even after another worker failed, so that no
-    /// reply is left in a pipe to be mistaken for the answer to a later request.
-    fn run_ahead(&mut self, actions: &Actions) -> Result<(), EnvError> {
-        let batches: Vec<Vec<(u32, gbac_envs::Action<'_>)>> = self
-            .hosted
+    /// Per worker hosting envs of `part`: the worker and its slots' actions (`actions`
+    /// are the part's, index 0 env `part.start`).
+    fn batches<'a>(
+        &self,
+        part: &Range<usize>,
+        actions: &'a Actions,
+    ) -> Vec<(usize, Vec<(u32, gbac_envs::Action<'a>)>)> {
+        self.hosted
             .iter()
-            .map(|hosted| {
-                hosted
+            .enumerate()
+            .filter_map(|(w, hosted)| {
+                let batch: Vec<_> = hosted
                     .iter()
-                    .map(|&(i, slot)| (slot, actions.get(i)))
-                    .collect()
+                    .filter(|(i, _)| part.contains(i))
+                    .map(|&(i, slot)| (slot, actions.get(i - part.start)))
+                    .collect();
+                (!batch.is_empty()).then_some((w, batch))
             })
-            .collect();
-        let mut sent = vec![false; self.workers.len()];
+            .collect()
+    }
+
+    /// Sends each worker of `part` its envs' actions. On a failure, the replies of the
+    /// workers already sent theirs are read (so that none is left in a pipe to be mistaken
+    /// for a later answer) and the error returned.
+    fn send_part(
+        &mut self,
+        part: &Range<usize>,
+        actions: &Actions,
+    ) -> Result<Vec<usize>, EnvError> {
+        let batches = self.batches(part, actions);
+        let mut sent = Vec::with_capacity(batches.len());
         let mut first_error = None;
-        for ((worker, batch), sent) in self.workers.iter().zip(&batches).zip(&mut sent) {
-            match lock(worker).send_steps(batch) {
-                Ok(()) => *sent = true,
+        for (w, batch) in &batches {
+            match lock(&self.workers[*w]).send_steps(batch) {
+                Ok(()) => sent.push(*w),
                 Err(e) => {
-                    first_error.get_or_insert(e);
+                    first_error = Some(e);
+                    break;
                 }
             }
         }
-        for ((worker, batch), sent) in self.workers.iter().zip(&batches).zip(&sent) {
-            if *sent && let Err(e) = lock(worker).recv_steps(batch) {
+        if let Some(e) = first_error {
+            for (w, batch) in batches.iter().filter(|(w, _)| sent.contains(w)) {
+                let _ = lock(&self.workers[*w]).recv_steps(batch);
+            }
+            return Err(e);
+        }
+        Ok(sent)
+    }
+
+    /// Reads the replies of the workers `sent` for `part`. Every one is read, even after
+    /// another failed.
+    fn recv_part(
+        &mut self,
+        part: &Range<usize>,
+        actions: &Actions,
+        sent: &[usize],
+    ) -> Result<(), EnvError> {
+        let mut first_error = None;
+        for (w, batch) in self.batches(part, actions) {
+            if sent.contains(&w)
+                && let Err(e) = lock(&self.workers[w]).recv_steps(&batch)
+            {
                 first_error.get_or_insert(e);
             }
         }
         first_error.map_or(Ok(()), Err)
+    }
+
+    /// After a failed step (or a reset): the replies of the parts still in flight are read
+    /// (so that none is taken for the answer to a later request) and dropped, with every
+    /// step run ahead; the batch must be reset.
+    fn abandon(&mut self) {
+        for (part, actions, sent) in std::mem::take(&mut self.in_flight) {
+            let _ = self.recv_part(&part, &actions, &sent);
+        }
+        for worker in &self.workers {
+            lock(worker).clear_pending();
+        }
+        self.is_reset = false;
     }
 }
 
@@ -145,27 +209,91 @@ impl VecEnv for GymVecEnv {
     }
 
     fn reset(&mut self, seed: u64) -> Result<&[u8], EnvError> {
-        self.is_reset = false;
-        for worker in &self.workers {
-            lock(worker).clear_pending();
-        }
+        self.abandon();
         let frames = self.inner.reset(seed)?;
         self.is_reset = true;
         Ok(frames)
     }
 
     fn step(&mut self, actions: &Actions) -> Result<VecStep<'_>, EnvError> {
-        self.check(actions)?;
+        let n = self.inner.num_envs();
+        if let Some((part, ..)) = self.in_flight.first() {
+            return Err(EnvError::Config(format!(
+                "envs {part:?} were begun with step_begin: end them with step_end before a \
+                 whole step"
+            )));
+        }
+        self.check(&(0..n), actions)?;
         self.is_reset = false;
-        if let Err(e) = self.run_ahead(actions) {
-            for worker in &self.workers {
-                lock(worker).clear_pending();
-            }
+        let result = match self.send_part(&(0..n), actions) {
+            Ok(sent) => self.recv_part(&(0..n), actions, &sent),
+            Err(e) => Err(e),
+        };
+        if let Err(e) = result {
+            self.abandon();
             return Err(e);
         }
         let step = self.inner.step(actions)?;
         self.is_reset = true;
         Ok(step)
+    }
+
+    fn steps_apart(&self, parts: &[Range<usize>]) -> bool {
+        self.hosted.iter().all(|hosted| {
+            parts
+                .iter()
+                .filter(|p| hosted.iter().any(|(i, _)| p.contains(i)))
+                .count()
+                <= 1
+        })
+    }
+
+    fn step_begin(&mut self, part: Range<usize>, actions: &Actions) -> Result<(), EnvError> {
+        self.check(&part, actions)?;
+        let workers: Vec<usize> = self
+            .batches(&part, actions)
+            .into_iter()
+            .map(|(w, _)| w)
+            .collect();
+        if let Some((other, ..)) = self.in_flight.iter().find(|(other, _, busy)| {
+            (other.start < part.end && part.start < other.end)
+                || busy.iter().any(|w| workers.contains(w))
+        }) {
+            return Err(EnvError::Config(format!(
+                "envs {part:?} share envs or a worker with envs {other:?}, begun and not yet \
+                 ended: end that part first (steps_apart tells which parts can be in flight \
+                 together)"
+            )));
+        }
+        match self.send_part(&part, actions) {
+            Ok(sent) => {
+                self.in_flight.push((part, actions.clone(), sent));
+                Ok(())
+            }
+            Err(e) => {
+                self.abandon();
+                Err(e)
+            }
+        }
+    }
+
+    fn step_end(&mut self, part: Range<usize>) -> Result<VecStep<'_>, EnvError> {
+        let Some(k) = self.in_flight.iter().position(|(p, ..)| *p == part) else {
+            return Err(EnvError::Config(format!(
+                "envs {part:?} were not begun: call step_begin for them first"
+            )));
+        };
+        let (part, actions, sent) = self.in_flight.swap_remove(k);
+        if let Err(e) = self.recv_part(&part, &actions, &sent) {
+            self.abandon();
+            return Err(e);
+        }
+        // The wrappers take the steps run for them (ThreadedVecEnv steps at its begin).
+        if let Err(e) = self.inner.step_begin(part.clone(), &actions) {
+            self.abandon();
+            return Err(e);
+        }
+        self.inner.step_end(part)
     }
 
     fn observations(&self) -> &[u8] {
@@ -179,10 +307,7 @@ impl VecEnv for GymVecEnv {
     }
 
     fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
-        for worker in &self.workers {
-            lock(worker).clear_pending();
-        }
-        self.is_reset = false;
+        self.abandon();
         self.inner.load_state(state)?;
         self.is_reset = true;
         Ok(())

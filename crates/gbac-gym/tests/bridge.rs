@@ -133,6 +133,16 @@ fn batches_are_seeded_per_env_and_equal_single_envs() {
     assert_eq!(batch.reset(40).unwrap(), &first[..]);
 }
 
+/// Half the batch steps in its worker while the caller works on the other half; every env
+/// stays on the trajectory the whole batch's step gives it.
+#[test]
+fn parts_begun_and_ended_step_like_the_whole_batch() {
+    let Some(py) = common::python(Backend::Gymnasium) else {
+        return;
+    };
+    common::parts_step_like_the_whole(pong(&py), 150);
+}
+
 /// The worker's episode statistics: the raw game's score and emulator frames, reported
 /// on the step that ends it, through every wrapper of the stack.
 #[test]

@@ -38,6 +38,18 @@ fn envpool_pong_has_the_same_spaces_and_plays_whole_games() {
     assert!(games >= 2, "both envs finished a game");
 }
 
+/// envpool's games step in the same workers: halves of the batch overlap the same way.
+#[test]
+fn envpool_parts_step_like_the_whole_batch() {
+    let Some(py) = common::python(Backend::Envpool) else {
+        return;
+    };
+    let config = GymConfig::atari("PongNoFrameskip-v4")
+        .with_backend(Backend::Envpool)
+        .with_python(py.executable());
+    common::parts_step_like_the_whole(config, 100);
+}
+
 #[test]
 fn envpool_car_racing_steps_to_its_time_limit() {
     let Some(py) = common::python(Backend::Envpool) else {

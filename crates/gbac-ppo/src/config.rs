@@ -75,6 +75,20 @@ pub struct TrainConfig {
     /// CarRacing runs use 2 (both cores of a small machine).
     #[serde(default = "one")]
     pub update_shards: usize,
+    /// Parts the envs are acted on in during a rollout: contiguous blocks of envs in env
+    /// order (`k * num_envs / act_parts ..`), each one model inference per step, the parts
+    /// in turn. With a [`VecEnv`](gbac_envs::VecEnv) that [steps parts
+    /// apart](gbac_envs::VecEnv::steps_apart) (the Python bridge's workers, one part per
+    /// worker) one part steps while the model acts on the next: the env and the learner
+    /// overlap ([`Trainer::with_overlap`](crate::Trainer::with_overlap)). Fixed by the
+    /// configuration, not by the backend, so a run's numbers are the same overlapped or not;
+    /// another value changes the batches the model infers (float rounding) and the order
+    /// actions are drawn in. 1 (the default, also the examples'): results equal earlier
+    /// versions'. The overlap pays only where the workers and the learner have cores of
+    /// their own: on a 2-core machine, with a worker per core, 2 parts ran 4-15% slower
+    /// overlapped than not (docs/networks.md).
+    #[serde(default = "one")]
+    pub act_parts: usize,
 }
 
 fn one() -> usize {
@@ -123,6 +137,7 @@ impl TrainConfig {
             normalize_observations: false,
             quirks: Quirks::default(),
             update_shards: 1,
+            act_parts: 1,
         }
     }
 
@@ -141,6 +156,18 @@ impl TrainConfig {
             normalize_observations: true,
             ..Self::atari()
         }
+    }
+
+    /// The envs of each of the [`act_parts`](Self::act_parts) parts, in env order.
+    ///
+    /// ```
+    /// let mut config = gbac_ppo::TrainConfig::atari();
+    /// config.act_parts = 3;
+    /// assert_eq!(config.act_part_ranges(), vec![0..2, 2..5, 5..8]);
+    /// ```
+    pub fn act_part_ranges(&self) -> Vec<std::ops::Range<usize>> {
+        let (n, p) = (self.num_envs, self.act_parts.max(1));
+        (0..p).map(|k| k * n / p..(k + 1) * n / p).collect()
     }
 
     /// Samples per rollout, `num_envs * num_steps`.
@@ -218,6 +245,7 @@ impl TrainConfig {
             ("num_minibatches", self.num_minibatches),
             ("update_epochs", self.update_epochs),
             ("update_shards", self.update_shards),
+            ("act_parts", self.act_parts),
         ] {
             if v == 0 {
                 return bad(format!("{name} must be positive, got 0"));
@@ -234,6 +262,12 @@ impl TrainConfig {
                  sequences), or num_minibatches a multiple of num_envs with num_steps ({}) divisible \
                  by their ratio (each env's rollout cut into equal sequences)",
                 self.num_envs, self.num_minibatches, self.num_steps
+            ));
+        }
+        if self.act_parts > self.num_envs {
+            return bad(format!(
+                "act_parts ({}) is more than num_envs ({}): give each part at least one env",
+                self.act_parts, self.num_envs
             ));
         }
         if self.total_timesteps == 0 {

@@ -1,10 +1,11 @@
 //! One step of the envs under a model: observe, act, step, mark the episodes that start.
 //! The trainer's rollout and the test episodes both step through [`act_and_step`].
 
+use std::ops::Range;
 use std::time::Instant;
 
 use gbac_envs::wrappers::ObservationNormalizer;
-use gbac_envs::{EpisodeStats, VecEnv};
+use gbac_envs::{EpisodeStats, VecEnv, VecStep};
 use gbac_networks::{Act, ActMode, Agent, Frames, RecurrentState};
 use rand::Rng;
 
@@ -49,12 +50,40 @@ impl Observer {
         }
     }
 
+    /// Takes in the new frames `raw` of the envs `part` of `n` (a batch stepped in parts):
+    /// as [`observe`](Self::observe) of those envs alone, the others' normalised frames
+    /// left as they are. Statistics updated part by part differ from a whole batch's update
+    /// in float rounding only.
+    pub fn observe_part(&mut self, raw: &[u8], part: Range<usize>, n: usize, update: bool) {
+        if let Some(norm) = &mut self.norm {
+            let frame_len = raw.len() / part.len().max(1);
+            self.buf.resize(n * frame_len, 0.0);
+            let out = &mut self.buf[part.start * frame_len..part.end * frame_len];
+            norm.normalize(raw, part.len(), update, out);
+        }
+    }
+
     /// What the model reads of the envs' current frames `raw` (as last observed).
     pub fn frames<'a>(&'a self, raw: &'a [u8]) -> Frames<'a> {
         if self.norm.is_some() {
             Frames::F32(&self.buf)
         } else {
             Frames::U8(raw)
+        }
+    }
+
+    /// What the model reads of the envs `part` of the current frames `raw` (all the envs',
+    /// `frame_len` values each).
+    pub fn part_frames<'a>(
+        &'a self,
+        raw: &'a [u8],
+        part: Range<usize>,
+        frame_len: usize,
+    ) -> Frames<'a> {
+        let values = part.start * frame_len..part.end * frame_len;
+        match self.frames(raw) {
+            Frames::U8(f) => Frames::U8(&f[values]),
+            Frames::F32(f) => Frames::F32(&f[values]),
         }
     }
 
@@ -115,6 +144,36 @@ pub struct EnvStep {
     pub env_s: f64,
 }
 
+impl EnvStep {
+    /// Copies `step`'s outcome in (its envs numbered from 0, a part's as well as a
+    /// whole batch's) and marks in `starts` the envs whose next frame starts an episode.
+    pub fn take(&mut self, step: &VecStep<'_>, starts: &mut [bool]) {
+        let n = step.num_envs();
+        self.rewards.clear();
+        self.rewards.extend_from_slice(step.rewards);
+        self.truncated.clear();
+        self.truncated
+            .extend((0..n).filter(|&i| step.truncated[i] && !step.terminated[i]));
+        self.finals.clear();
+        for &i in &self.truncated {
+            self.finals.extend_from_slice(
+                step.final_observation(i)
+                    .expect("a truncated env keeps its final frame"),
+            );
+        }
+        self.episodes.clear();
+        self.episodes.extend(
+            step.infos
+                .iter()
+                .enumerate()
+                .filter_map(|(i, info)| info.episode.map(|e| (i, e))),
+        );
+        for (i, start) in starts.iter_mut().enumerate() {
+            *start = step.done(i);
+        }
+    }
+}
+
 /// Observe, act, step, mark starts: `model` acts on the envs' current frames (as `observer`
 /// reads them) by `mode`; `on_act` sees what it chose before the envs step; the envs step
 /// with its actions; `starts` marks the envs whose next frame starts an episode; `observer`
@@ -151,28 +210,7 @@ pub fn act_and_step<A: Agent, V: VecEnv + ?Sized, R: Rng + ?Sized>(
     let inference_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let step = envs.step(&act.actions)?;
-    out.rewards.clear();
-    out.rewards.extend_from_slice(step.rewards);
-    out.truncated.clear();
-    out.truncated
-        .extend((0..n).filter(|&i| step.truncated[i] && !step.terminated[i]));
-    out.finals.clear();
-    for &i in &out.truncated {
-        out.finals.extend_from_slice(
-            step.final_observation(i)
-                .expect("a truncated env keeps its final frame"),
-        );
-    }
-    out.episodes.clear();
-    out.episodes.extend(
-        step.infos
-            .iter()
-            .enumerate()
-            .filter_map(|(i, info)| info.episode.map(|e| (i, e))),
-    );
-    for (i, start) in starts.iter_mut().enumerate() {
-        *start = step.done(i);
-    }
+    out.take(&step, starts);
     observer.observe(envs.observations(), n, learn_norm);
     out.inference_s = inference_s;
     out.env_s = t1.elapsed().as_secs_f64();

@@ -19,3 +19,78 @@ pub fn python(backend: Backend) -> Option<Python> {
     }
     found
 }
+
+/// Steps a batch of 4 envs on 2 workers whole and a second one in two parts the way an
+/// overlapping rollout does (each half begun, the other half acted on meanwhile, ended in
+/// turn), for `steps` steps with the same actions, and checks every frame, reward and flag
+/// agrees; then the part errors and a reset with a part still in flight.
+#[allow(dead_code)]
+pub fn parts_step_like_the_whole(config: gbac_gym::GymConfig, steps: usize) {
+    use gbac_envs::{Actions, VecEnv};
+
+    let build = || {
+        config
+            .clone()
+            .with_num_envs(4)
+            .with_workers(2)
+            .build()
+            .unwrap()
+    };
+    let (mut whole, mut parts) = (build(), build());
+    let halves = [0..2, 2..4];
+    assert!(parts.steps_apart(&halves));
+    assert!(
+        !parts.steps_apart(&[0..1, 1..4]),
+        "worker 0 hosts envs of both"
+    );
+    let n = whole.action_space().dim();
+    let action = |t: usize, i: usize| (t * 5 + i * 3 + t / 7) % n;
+    let first = whole.reset(11).unwrap().to_vec();
+    assert_eq!(parts.reset(11).unwrap(), &first[..]);
+    let len = whole.observation_spec().len();
+    for half in &halves {
+        let acts = Actions::Discrete(half.clone().map(|i| action(0, i)).collect());
+        parts.step_begin(half.clone(), &acts).unwrap();
+    }
+    for t in 0..steps {
+        let step = whole
+            .step(&Actions::Discrete((0..4).map(|i| action(t, i)).collect()))
+            .unwrap();
+        let (obs, rewards, dones) = (
+            step.observations.to_vec(),
+            step.rewards.to_vec(),
+            (0..4).map(|i| step.done(i)).collect::<Vec<_>>(),
+        );
+        for half in &halves {
+            let got = parts.step_end(half.clone()).unwrap();
+            assert!(
+                *got.observations == obs[half.start * len..half.end * len],
+                "step {t}"
+            );
+            assert_eq!(got.rewards, &rewards[half.clone()], "step {t}");
+            let got_dones: Vec<_> = (0..half.len()).map(|k| got.done(k)).collect();
+            assert_eq!(got_dones, dones[half.clone()], "step {t}");
+            let acts = Actions::Discrete(half.clone().map(|i| action(t + 1, i)).collect());
+            parts.step_begin(half.clone(), &acts).unwrap();
+        }
+    }
+    let two = Actions::Discrete(vec![0, 0]);
+    let err = parts.step_begin(0..2, &two).unwrap_err().to_string();
+    assert!(
+        err.contains("share envs or a worker with envs 0..2"),
+        "{err}"
+    );
+    let err = parts
+        .step(&Actions::Discrete(vec![0; 4]))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("end them with step_end"), "{err}");
+    // A reset reads the replies still in flight, so the pipes stay in step.
+    assert_eq!(parts.reset(11).unwrap(), &first[..]);
+    assert_eq!(whole.reset(11).unwrap(), &first[..]);
+    let acts = Actions::Discrete((0..4).map(|i| action(0, i)).collect());
+    let a = whole.step(&acts).unwrap().observations.to_vec();
+    assert_eq!(parts.step(&acts).unwrap().observations, &a[..]);
+    let err = parts.step_end(0..2).unwrap_err().to_string();
+    assert!(err.contains("were not begun"), "{err}");
+}

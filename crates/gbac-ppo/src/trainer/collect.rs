@@ -1,14 +1,15 @@
 //! One rollout: act, step, bootstrap truncated episodes, and GAE at its end.
 
+use std::ops::Range;
 use std::time::Instant;
 
-use gbac_envs::VecEnv;
+use gbac_envs::{VecEnv, VecStep};
 use gbac_networks::{ActMode, Agent, RecurrentState};
 use rand::rngs::Xoshiro256PlusPlus;
 
 use crate::metrics::EpisodeRecord;
 use crate::rollout::Rollout;
-use crate::stepping::{EnvStep, Observer, act_and_step};
+use crate::stepping::{EnvStep, Observer};
 use crate::{PpoError, gae};
 
 use super::Trainer;
@@ -37,9 +38,64 @@ fn bootstrap_truncated<A: Agent>(
     Ok(())
 }
 
+/// Where a rollout writes what the envs of one part did on a step.
+struct Sink<'a> {
+    rewards: &'a mut Vec<f32>,
+    finished: &'a mut Vec<EpisodeRecord>,
+    global_step: &'a mut u64,
+    gamma: f64,
+}
+
+/// Takes in one part's step (`step`, its envs numbered from 0): marks their starts,
+/// observes their new frames, records rewards (truncated episodes bootstrapped from
+/// `state`, the part's state after the act that chose the step's actions) and finished
+/// episodes. Returns the seconds spent in the model.
+#[allow(clippy::too_many_arguments)]
+fn take_part<A: Agent>(
+    valid: &A,
+    observer: &mut Observer,
+    starts: &mut [bool],
+    part: Range<usize>,
+    n: usize,
+    step: &VecStep<'_>,
+    state: &RecurrentState,
+    out: &mut EnvStep,
+    sink: Sink<'_>,
+) -> Result<f64, PpoError> {
+    out.take(step, &mut starts[part.clone()]);
+    observer.observe_part(step.observations, part.clone(), n, true);
+    *sink.global_step += part.len() as u64;
+    let first_reward = sink.rewards.len();
+    sink.rewards.extend_from_slice(&out.rewards);
+    let global_step = *sink.global_step;
+    sink.finished
+        .extend(out.episodes.iter().map(|(_, e)| EpisodeRecord {
+            global_step,
+            episodic_return: e.episode_return,
+            episodic_length: e.length,
+        }));
+    let t = Instant::now();
+    bootstrap_truncated(
+        valid,
+        observer,
+        state,
+        out,
+        sink.gamma,
+        &mut sink.rewards[first_reward..],
+    )?;
+    Ok(t.elapsed().as_secs_f64())
+}
+
 impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
     /// Collect one rollout, compute GAE, and return it with the episodes that finished and
     /// the seconds spent in the envs and in inference.
+    ///
+    /// The envs are acted on in [`TrainConfig::act_parts`](crate::TrainConfig::act_parts)
+    /// parts, in turn. Overlapped ([`Trainer::overlaps`]), a part's step is begun as soon
+    /// as the model has chosen its actions and ended just before the model acts on that part
+    /// again, so while one part steps the model acts on the other; otherwise the parts are
+    /// acted on and then the whole batch stepped. The model's calls, the draws from `rng`
+    /// and what is recorded come in the same order either way, so the rollout is the same.
     pub(super) fn rollout(
         &mut self,
         rng: &mut Xoshiro256PlusPlus,
@@ -58,46 +114,121 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             self.state.clone(),
             self.config.chunks_per_env(),
         );
+        let overlap = self.overlaps();
+        let parts = self.config.act_part_ranges();
+        let mut states: Vec<RecurrentState> = if parts.len() == 1 {
+            vec![self.state.clone()]
+        } else {
+            parts
+                .iter()
+                .map(|p| self.state.select(&p.clone().collect::<Vec<_>>()))
+                .collect()
+        };
+        let whole = |states: &[RecurrentState]| {
+            if states.len() == 1 {
+                states[0].clone()
+            } else {
+                RecurrentState::cat(states.to_vec())
+            }
+        };
         let mut finished = Vec::new();
         let seq_len = self.config.sequence_length();
-        let mut step = EnvStep::default();
+        let mut out = EnvStep::default();
+        let gamma = self.config.gamma;
         for t in 0..t_max {
             if r.chunks > 1 && t > 0 && t % seq_len == 0 {
-                r.chunk_states.push(self.state.clone());
+                r.chunk_states.push(whole(&states));
             }
-            let act = act_and_step(
-                &valid,
-                &mut self.envs,
-                &mut self.observer,
-                true,
-                &mut self.starts,
-                &self.state,
-                ActMode::Sample,
-                rng,
-                |o| r.push(o.frames, o.starts, o.act),
-                &mut step,
-            )?;
-            (inference_s, env_s) = (inference_s + step.inference_s, env_s + step.env_s);
-            self.global_step += n as u64;
-            let first_reward = r.rewards.len();
-            r.rewards.extend_from_slice(&step.rewards);
-            finished.extend(step.episodes.iter().map(|(_, e)| EpisodeRecord {
-                global_step: self.global_step,
-                episodic_return: e.episode_return,
-                episodic_length: e.length,
-            }));
-            let t2 = Instant::now();
-            bootstrap_truncated(
-                &valid,
-                &mut self.observer,
-                &act.state,
-                &step,
-                self.config.gamma,
-                &mut r.rewards[first_reward..],
-            )?;
-            inference_s += t2.elapsed().as_secs_f64();
-            self.state = act.state;
+            let mut actions = valid.action_spec().no_actions();
+            for (k, part) in parts.iter().enumerate() {
+                if overlap && t > 0 {
+                    let t0 = Instant::now();
+                    let step = self.envs.step_end(part.clone())?;
+                    env_s += t0.elapsed().as_secs_f64();
+                    inference_s += take_part(
+                        &valid,
+                        &mut self.observer,
+                        &mut self.starts,
+                        part.clone(),
+                        n,
+                        &step,
+                        &states[k],
+                        &mut out,
+                        Sink {
+                            rewards: &mut r.rewards,
+                            finished: &mut finished,
+                            global_step: &mut self.global_step,
+                            gamma,
+                        },
+                    )?;
+                }
+                let t0 = Instant::now();
+                let frames = self.observer.part_frames(
+                    self.envs.observations(),
+                    part.clone(),
+                    self.frame_len,
+                );
+                let starts = &self.starts[part.clone()];
+                let act = valid.act(frames, starts, &states[k], ActMode::Sample, rng)?;
+                r.push(frames, starts, &act);
+                inference_s += t0.elapsed().as_secs_f64();
+                if overlap {
+                    let t0 = Instant::now();
+                    self.envs.step_begin(part.clone(), &act.actions)?;
+                    env_s += t0.elapsed().as_secs_f64();
+                } else {
+                    actions.append(&act.actions);
+                }
+                states[k] = act.state;
+            }
+            if !overlap {
+                let t0 = Instant::now();
+                let step = self.envs.step(&actions)?;
+                env_s += t0.elapsed().as_secs_f64();
+                for (k, part) in parts.iter().enumerate() {
+                    inference_s += take_part(
+                        &valid,
+                        &mut self.observer,
+                        &mut self.starts,
+                        part.clone(),
+                        n,
+                        &step.part(part.clone()),
+                        &states[k],
+                        &mut out,
+                        Sink {
+                            rewards: &mut r.rewards,
+                            finished: &mut finished,
+                            global_step: &mut self.global_step,
+                            gamma,
+                        },
+                    )?;
+                }
+            }
         }
+        if overlap {
+            for (k, part) in parts.iter().enumerate() {
+                let t0 = Instant::now();
+                let step = self.envs.step_end(part.clone())?;
+                env_s += t0.elapsed().as_secs_f64();
+                inference_s += take_part(
+                    &valid,
+                    &mut self.observer,
+                    &mut self.starts,
+                    part.clone(),
+                    n,
+                    &step,
+                    &states[k],
+                    &mut out,
+                    Sink {
+                        rewards: &mut r.rewards,
+                        finished: &mut finished,
+                        global_step: &mut self.global_step,
+                        gamma,
+                    },
+                )?;
+            }
+        }
+        self.state = whole(&states);
         self.remember(&finished);
         self.finish_rollout(&valid, &mut r)?;
         Ok((r, finished, [env_s, inference_s]))

@@ -77,6 +77,9 @@ pub struct Trainer<A: Agent + Clone, V: VecEnv> {
     resumed_exactly: Option<bool>,
     /// The run directory's lock, held while this trainer may write it.
     lock: Option<RunLock>,
+    /// Whether a rollout steps one part of the envs while the model acts on the next
+    /// (see [`Trainer::with_overlap`]).
+    overlap: bool,
 }
 
 /// A measurement of each rollout, written under `probe` in `metrics.jsonl` (see
@@ -148,6 +151,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             pending_best: None,
             best_written: None,
             last_metrics: None,
+            overlap: true,
             config,
         })
     }
@@ -180,6 +184,24 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
     pub fn with_tensorboard(mut self, on: bool) -> Self {
         self.tensorboard = on;
         self
+    }
+
+    /// Overlap the envs and the model in rollouts (default on): with
+    /// [`TrainConfig::act_parts`] above 1 and envs that [step parts
+    /// apart](VecEnv::steps_apart), each part is sent its actions and steps while the model
+    /// acts on the next part; off, or with envs that step on the calling thread, the parts
+    /// are acted on in the same order and then stepped together. Either way every env sees
+    /// the same actions and the run the same numbers (tested); only the wall time differs.
+    pub fn with_overlap(mut self, on: bool) -> Self {
+        self.overlap = on;
+        self
+    }
+
+    /// Whether the next rollout overlaps the envs and the model: overlap on, more than one
+    /// part, and envs that step the parts apart.
+    pub fn overlaps(&self) -> bool {
+        let parts = self.config.act_part_ranges();
+        self.overlap && parts.len() > 1 && self.envs.steps_apart(&parts)
     }
 
     /// Report progress this way (default [`ProgressMode::Auto`]).
