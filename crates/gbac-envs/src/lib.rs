@@ -43,7 +43,7 @@ pub mod wrappers;
 pub use env::{Env, EpisodeStats, Info, Reset, Step};
 pub use error::EnvError;
 pub use space::{Action, ActionSpace, ActionSpec, Actions, FrameShape};
-pub use vec_env::{Parallelism, ThreadedVecEnv, VecEnv, VecStep};
+pub use vec_env::{Parallelism, ThreadedVecEnv, VecEnv, VecStep, check_part};
 
 /// The README's examples, compiled and run as doctests.
 #[cfg(doctest)]

@@ -86,6 +86,38 @@ impl<'a> VecStep<'a> {
     }
 }
 
+/// Checks that `part` lies in a batch of `num_envs` environments and that `actions` has one
+/// action per environment of it: what every [`VecEnv::step_begin`] checks first.
+///
+/// # Errors
+/// [`EnvError::Config`] for a part outside the batch, [`EnvError::ActionCount`] for the
+/// wrong number of actions.
+///
+/// ```
+/// use gbac_envs::{Actions, EnvError, check_part};
+///
+/// assert!(check_part(4, &(2..4), &Actions::Discrete(vec![0, 1])).is_ok());
+/// assert!(matches!(
+///     check_part(4, &(2..4), &Actions::Discrete(vec![0])),
+///     Err(EnvError::ActionCount { got: 1, expected: 2 })
+/// ));
+/// assert!(check_part(4, &(3..6), &Actions::Discrete(vec![0; 3])).is_err());
+/// ```
+pub fn check_part(num_envs: usize, part: &Range<usize>, actions: &Actions) -> Result<(), EnvError> {
+    if part.start > part.end || part.end > num_envs {
+        return Err(EnvError::Config(format!(
+            "envs {part:?} are not a part of this batch of {num_envs}"
+        )));
+    }
+    if actions.len() != part.len() {
+        return Err(EnvError::ActionCount {
+            got: actions.len(),
+            expected: part.len(),
+        });
+    }
+    Ok(())
+}
+
 /// A batch of environments stepped together.
 ///
 /// Environment `i` is seeded with `seed + i` (gymnasium's convention) by
@@ -368,17 +400,7 @@ impl<E: Env> ThreadedVecEnv<E> {
             return Err(EnvError::NotReset);
         }
         let n = self.envs.len();
-        if part.start > part.end || part.end > n {
-            return Err(EnvError::Config(format!(
-                "envs {part:?} are not a part of this batch of {n}"
-            )));
-        }
-        if actions.len() != part.len() {
-            return Err(EnvError::ActionCount {
-                got: actions.len(),
-                expected: part.len(),
-            });
-        }
+        check_part(n, &part, actions)?;
         let frame_len = self.spec.len();
         let frames = part.start * frame_len..part.end * frame_len;
         let parallel = self.steps_in_parallel() && part.len() > 1;

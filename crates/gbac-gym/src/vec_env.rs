@@ -5,6 +5,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 
 use gbac_envs::{
     ActionSpace, Actions, Env, EnvError, FrameShape, Parallelism, ThreadedVecEnv, VecEnv, VecStep,
+    check_part,
 };
 
 use crate::remote::check_action;
@@ -30,7 +31,8 @@ pub struct GymVecEnv {
     /// Per worker: the envs it hosts, as (env index, slot).
     hosted: Vec<Vec<(usize, u32)>>,
     is_reset: bool,
-    /// Parts begun by [`VecEnv::step_begin`]: the envs, their actions, the workers sent them.
+    /// Parts begun by [`VecEnv::step_begin`]: the envs, their actions, the workers hosting
+    /// them (each busy until the part ends).
     in_flight: Vec<(Range<usize>, Actions, Vec<usize>)>,
 }
 
@@ -88,18 +90,7 @@ impl GymVecEnv {
     }
 
     fn check(&self, part: &Range<usize>, actions: &Actions) -> Result<(), EnvError> {
-        let n = self.inner.num_envs();
-        if part.start > part.end || part.end > n {
-            return Err(EnvError::Config(format!(
-                "envs {part:?} are not a part of this batch of {n}"
-            )));
-        }
-        if actions.len() != part.len() {
-            return Err(EnvError::ActionCount {
-                got: actions.len(),
-                expected: part.len(),
-            });
-        }
+        check_part(self.inner.num_envs(), part, actions)?;
         if !self.is_reset {
             return Err(EnvError::NotReset);
         }
@@ -129,60 +120,12 @@ impl GymVecEnv {
             .collect()
     }
 
-    /// Sends each worker of `part` its envs' actions. On a failure, the replies of the
-    /// workers already sent theirs are read (so that none is left in a pipe to be mistaken
-    /// for a later answer) and the error returned.
-    fn send_part(
-        &mut self,
-        part: &Range<usize>,
-        actions: &Actions,
-    ) -> Result<Vec<usize>, EnvError> {
-        let batches = self.batches(part, actions);
-        let mut sent = Vec::with_capacity(batches.len());
-        let mut first_error = None;
-        for (w, batch) in &batches {
-            match lock(&self.workers[*w]).send_steps(batch) {
-                Ok(()) => sent.push(*w),
-                Err(e) => {
-                    first_error = Some(e);
-                    break;
-                }
-            }
-        }
-        if let Some(e) = first_error {
-            for (w, batch) in batches.iter().filter(|(w, _)| sent.contains(w)) {
-                let _ = lock(&self.workers[*w]).recv_steps(batch);
-            }
-            return Err(e);
-        }
-        Ok(sent)
-    }
-
-    /// Reads the replies of the workers `sent` for `part`. Every one is read, even after
-    /// another failed.
-    fn recv_part(
-        &mut self,
-        part: &Range<usize>,
-        actions: &Actions,
-        sent: &[usize],
-    ) -> Result<(), EnvError> {
-        let mut first_error = None;
-        for (w, batch) in self.batches(part, actions) {
-            if sent.contains(&w)
-                && let Err(e) = lock(&self.workers[w]).recv_steps(&batch)
-            {
-                first_error.get_or_insert(e);
-            }
-        }
-        first_error.map_or(Ok(()), Err)
-    }
-
     /// After a failed step (or a reset): the replies of the parts still in flight are read
     /// (so that none is taken for the answer to a later request) and dropped, with every
     /// step run ahead; the batch must be reset.
     fn abandon(&mut self) {
-        for (part, actions, sent) in std::mem::take(&mut self.in_flight) {
-            let _ = self.recv_part(&part, &actions, &sent);
+        for (part, actions, _) in std::mem::take(&mut self.in_flight) {
+            let _ = recv_batches(&self.workers, &self.batches(&part, &actions));
         }
         for worker in &self.workers {
             lock(worker).clear_pending();
@@ -193,6 +136,34 @@ impl GymVecEnv {
 
 fn lock(worker: &Mutex<Worker>) -> MutexGuard<'_, Worker> {
     worker.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Per worker, the worker and its slots' actions ([`GymVecEnv::batches`]).
+type Batches<'a> = [(usize, Vec<(u32, gbac_envs::Action<'a>)>)];
+
+/// Sends each worker of `batches` its slots' actions. On a failure, the replies of the
+/// workers already sent theirs are read (so that none is left in a pipe to be mistaken for
+/// a later answer) and the error returned: after an error nothing is in flight.
+fn send_batches(workers: &[Arc<Mutex<Worker>>], batches: &Batches<'_>) -> Result<(), EnvError> {
+    for (k, (w, batch)) in batches.iter().enumerate() {
+        if let Err(e) = lock(&workers[*w]).send_steps(batch) {
+            let _ = recv_batches(workers, &batches[..k]);
+            return Err(e);
+        }
+    }
+    Ok(())
+}
+
+/// Reads the replies of every worker of `batches` (sent by [`send_batches`]), each one even
+/// after another failed; the first error.
+fn recv_batches(workers: &[Arc<Mutex<Worker>>], batches: &Batches<'_>) -> Result<(), EnvError> {
+    let mut first_error = None;
+    for (w, batch) in batches {
+        if let Err(e) = lock(&workers[*w]).recv_steps(batch) {
+            first_error.get_or_insert(e);
+        }
+    }
+    first_error.map_or(Ok(()), Err)
 }
 
 impl VecEnv for GymVecEnv {
@@ -225,10 +196,9 @@ impl VecEnv for GymVecEnv {
         }
         self.check(&(0..n), actions)?;
         self.is_reset = false;
-        let result = match self.send_part(&(0..n), actions) {
-            Ok(sent) => self.recv_part(&(0..n), actions, &sent),
-            Err(e) => Err(e),
-        };
+        let batches = self.batches(&(0..n), actions);
+        let result = send_batches(&self.workers, &batches)
+            .and_then(|()| recv_batches(&self.workers, &batches));
         if let Err(e) = result {
             self.abandon();
             return Err(e);
@@ -250,11 +220,8 @@ impl VecEnv for GymVecEnv {
 
     fn step_begin(&mut self, part: Range<usize>, actions: &Actions) -> Result<(), EnvError> {
         self.check(&part, actions)?;
-        let workers: Vec<usize> = self
-            .batches(&part, actions)
-            .into_iter()
-            .map(|(w, _)| w)
-            .collect();
+        let batches = self.batches(&part, actions);
+        let workers: Vec<usize> = batches.iter().map(|(w, _)| *w).collect();
         if let Some((other, ..)) = self.in_flight.iter().find(|(other, _, busy)| {
             (other.start < part.end && part.start < other.end)
                 || busy.iter().any(|w| workers.contains(w))
@@ -265,16 +232,12 @@ impl VecEnv for GymVecEnv {
                  together)"
             )));
         }
-        match self.send_part(&part, actions) {
-            Ok(sent) => {
-                self.in_flight.push((part, actions.clone(), sent));
-                Ok(())
-            }
-            Err(e) => {
-                self.abandon();
-                Err(e)
-            }
+        if let Err(e) = send_batches(&self.workers, &batches) {
+            self.abandon();
+            return Err(e);
         }
+        self.in_flight.push((part, actions.clone(), workers));
+        Ok(())
     }
 
     fn step_end(&mut self, part: Range<usize>) -> Result<VecStep<'_>, EnvError> {
@@ -283,8 +246,8 @@ impl VecEnv for GymVecEnv {
                 "envs {part:?} were not begun: call step_begin for them first"
             )));
         };
-        let (part, actions, sent) = self.in_flight.swap_remove(k);
-        if let Err(e) = self.recv_part(&part, &actions, &sent) {
+        let (part, actions, _) = self.in_flight.swap_remove(k);
+        if let Err(e) = recv_batches(&self.workers, &self.batches(&part, &actions)) {
             self.abandon();
             return Err(e);
         }

@@ -135,8 +135,11 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         let seq_len = self.config.sequence_length();
         let mut out = EnvStep::default();
         let gamma = self.config.gamma;
-        for t in 0..t_max {
-            if r.chunks > 1 && t > 0 && t % seq_len == 0 {
+        // Overlapped, step t ends each part's step t - 1 before acting on it: one step past
+        // the last ends the last.
+        let steps = if overlap { t_max + 1 } else { t_max };
+        for t in 0..steps {
+            if r.chunks > 1 && t > 0 && t % seq_len == 0 && t < t_max {
                 r.chunk_states.push(whole(&states));
             }
             let mut actions = valid.action_spec().no_actions();
@@ -161,6 +164,9 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                             gamma,
                         },
                     )?;
+                }
+                if t == t_max {
+                    continue;
                 }
                 let t0 = Instant::now();
                 let frames = self.observer.part_frames(
@@ -205,30 +211,11 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                 }
             }
         }
-        if overlap {
-            for (k, part) in parts.iter().enumerate() {
-                let t0 = Instant::now();
-                let step = self.envs.step_end(part.clone())?;
-                env_s += t0.elapsed().as_secs_f64();
-                inference_s += take_part(
-                    &valid,
-                    &mut self.observer,
-                    &mut self.starts,
-                    part.clone(),
-                    n,
-                    &step,
-                    &states[k],
-                    &mut out,
-                    Sink {
-                        rewards: &mut r.rewards,
-                        finished: &mut finished,
-                        global_step: &mut self.global_step,
-                        gamma,
-                    },
-                )?;
-            }
-        }
-        self.state = whole(&states);
+        self.state = if states.len() == 1 {
+            states.pop().expect("one part")
+        } else {
+            RecurrentState::cat(states)
+        };
         self.remember(&finished);
         self.finish_rollout(&valid, &mut r)?;
         Ok((r, finished, [env_s, inference_s]))
