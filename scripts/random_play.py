@@ -5,17 +5,22 @@ Usage (on gbac's own Python, which the examples set up on first use):
     ~/.cache/gbac/python/bin/python scripts/random_play.py SpaceInvadersNoFrameskip-v4 \
         --episodes 100 --seed 1
 
-Each episode is a whole game (all lives), as the test protocol scores it: up to 30 no-ops
-after the reset (1..=30, drawn uniformly, as the noop-reset wrapper does), then a uniformly
-random action held for 4 frames (the max-and-skip wrapper's frame skip) until the game ends.
-Prints the mean and standard deviation of the episodes' returns (unclipped game score).
+The game runs in gbac's own Atari stack, the one its training and tests use: the worker's
+game (no-op reset of 1..=30 no-ops, max-and-skip over 4 frames) under the worker's Python
+reference of the wrappers above it (episodic life, fire reset), which gbac's tests hold
+equal to the Rust stack frame for frame. Each agent step takes a uniformly random action;
+an episode is a whole game (all lives), scored by its unclipped game score, as the test
+protocol scores it. Prints the mean and standard deviation over the episodes.
 """
 
 import argparse
+import pathlib
+import sys
 
-import ale_py
-import gymnasium as gym
 import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "crates/gbac-gym/python"))
+from gbac_worker import ReferenceAtari, make_game  # noqa: E402
 
 
 def main() -> None:
@@ -27,26 +32,15 @@ def main() -> None:
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")
 
-    gym.register_envs(ale_py)
-    env = gym.make(args.env_id)
+    env = ReferenceAtari(make_game({"backend": "gymnasium", "kind": "atari", "id": args.env_id}))
+    actions = env.game.action["discrete"]
     rng = np.random.default_rng(args.seed)
-    env.reset(seed=args.seed)
+    env.reset(args.seed)
     returns = []
-    for episode in range(args.episodes):
-        if episode:
-            env.reset()
-        for _ in range(rng.integers(1, 31)):
-            env.step(0)
-        total, done = 0.0, False
-        while not done:
-            action = rng.integers(env.action_space.n)
-            for _ in range(4):
-                _, reward, terminated, truncated, _ = env.step(action)
-                total += reward
-                done = terminated or truncated
-                if done:
-                    break
-        returns.append(total)
+    while len(returns) < args.episodes:
+        episode = env.step(int(rng.integers(actions)))[3]
+        if episode is not None:
+            returns.append(episode[0])
     r = np.array(returns)
     print(
         f"{args.env_id}: {args.episodes} episodes of random play, seed {args.seed}: "
