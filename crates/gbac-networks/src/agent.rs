@@ -214,6 +214,13 @@ pub trait Agent: Module + Sized {
     fn location_param_ids(&self) -> Vec<ParamId> {
         Vec::new()
     }
+
+    /// The location policy's sigma per coordinate `[row, col]` now (the fixed one, or the
+    /// learned one after the updates so far); `None` (the default) for a model without a
+    /// location policy. The trainer logs it each update as `charts/location_sigma`.
+    fn location_policy_sigma(&self) -> Option<[f64; 2]> {
+        None
+    }
 }
 
 /// The ids of every float parameter of `module`.

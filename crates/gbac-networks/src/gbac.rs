@@ -409,6 +409,10 @@ impl Agent for Gbac {
         true
     }
 
+    fn location_policy_sigma(&self) -> Option<[f64; 2]> {
+        Some(self.location_sigma())
+    }
+
     fn initial_state(&self, num_envs: usize) -> RecurrentState {
         let device = self.device();
         let h = self.action_lstm.d_hidden();

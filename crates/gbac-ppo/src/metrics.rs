@@ -86,6 +86,14 @@ pub struct Metrics {
         skip_serializing_if = "Option::is_none"
     )]
     pub glimpse_location: Option<[f64; 4]>,
+    /// The location policy's sigma `[row, col]` after this update (fixed, or learned with
+    /// `learn_location_sigma`), for models with a location policy.
+    #[serde(
+        rename = "charts/location_sigma",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub location_sigma: Option<[f64; 2]>,
     /// What a [`Trainer::with_probe`](crate::Trainer::with_probe) measured on the rollout.
     #[serde(rename = "probe", default, skip_serializing_if = "BTreeMap::is_empty")]
     pub probe: BTreeMap<String, f64>,
@@ -135,6 +143,7 @@ impl Metrics {
             grad_norm_location: s.grad_norm_location,
             loc_used_frac: s.loc_used_frac,
             glimpse_location: None,
+            location_sigma: None,
             probe: BTreeMap::new(),
             env_s: 0.0,
             inference_s: 0.0,
@@ -148,9 +157,14 @@ impl Metrics {
     pub const GLIMPSE_LOCATION_NAMES: [&'static str; 4] =
         ["row_mean", "row_std", "col_mean", "col_std"];
 
+    /// The names of [`location_sigma`](Self::location_sigma)'s two values, as
+    /// [`scalars`](Self::scalars) tags them (under `charts/location_sigma/`).
+    pub const LOCATION_SIGMA_NAMES: [&'static str; 2] = ["row", "col"];
+
     /// Every value of this update's `metrics.jsonl` line as a named scalar, under the line's
     /// own names (`charts/SPS`, `losses/value_loss`, `perf/env_s`, ...), the glimpse
-    /// location's four as `charts/glimpse_location/row_mean` etc. and the probes' as
+    /// location's four as `charts/glimpse_location/row_mean` etc., the location sigma's two
+    /// as `charts/location_sigma/row` and `charts/location_sigma/col`, and the probes' as
     /// `probe/<name>`; what the line leaves out (no episode finished, a NaN) is left out.
     /// The counters `update` and `global_step` (the x axis) and `wall_time` are not scalars.
     ///
@@ -175,11 +189,11 @@ impl Metrics {
                 serde_json::Value::Array(values) => {
                     for (i, v) in values.iter().enumerate() {
                         let part = match name.as_str() {
-                            "charts/glimpse_location" => Self::GLIMPSE_LOCATION_NAMES
-                                .get(i)
-                                .map_or(i.to_string(), |s| (*s).to_owned()),
-                            _ => i.to_string(),
-                        };
+                            "charts/glimpse_location" => Self::GLIMPSE_LOCATION_NAMES.get(i),
+                            "charts/location_sigma" => Self::LOCATION_SIGMA_NAMES.get(i),
+                            _ => None,
+                        }
+                        .map_or(i.to_string(), |s| (*s).to_owned());
                         out.extend(v.as_f64().map(|v| (format!("{name}/{part}"), v)));
                     }
                 }

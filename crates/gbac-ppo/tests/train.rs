@@ -167,6 +167,64 @@ fn a_run_directory_records_metrics_and_resumes() {
     );
 }
 
+/// GBAC's lines carry the location sigma after each update (the learned one moves from its
+/// start, and its last value is the trained model's); a model without a location policy
+/// writes no such key.
+#[test]
+fn the_location_sigma_is_logged_each_update() {
+    let device = Device::flex().autodiff();
+    let dir = tempfile::tempdir().unwrap();
+    let gbac = gbac_networks::GbacConfig::new(
+        gbac_networks::FrameShape::new(1, 40, 32),
+        gbac_networks::RetinaConfig::new(8, 2),
+        ActionSpec::Discrete(3),
+    )
+    .with_h_g(32)
+    .with_h_l(16)
+    .with_lstm_hidden(16)
+    .with_locator_hidden(8)
+    .with_location_sigma(1.0)
+    .with_learn_location_sigma(true)
+    .init(&device)
+    .unwrap();
+    let mut trainer = Trainer::new(gbac, envs(8), config(8 * 32 * 3))
+        .unwrap()
+        .with_progress(ProgressMode::Silent)
+        .with_tensorboard(false)
+        .with_run_dir(dir.path())
+        .unwrap();
+    trainer.train().unwrap();
+    let (lines, bad) =
+        gbac_ppo::read_json_lines::<gbac_ppo::Metrics>(&dir.path().join("metrics.jsonl")).unwrap();
+    assert_eq!((lines.len(), bad), (3, 0));
+    let sigmas: Vec<[f64; 2]> = lines.iter().map(|m| m.location_sigma.unwrap()).collect();
+    assert_eq!(sigmas[2], trainer.model().location_sigma());
+    assert!(
+        sigmas
+            .iter()
+            .all(|s| s.iter().all(|v| (*v - 1.0).abs() > 1e-7)),
+        "the learned sigma moved from 1.0: {sigmas:?}"
+    );
+    let scalars = lines[2].scalars();
+    for (i, tag) in ["charts/location_sigma/row", "charts/location_sigma/col"]
+        .iter()
+        .enumerate()
+    {
+        assert!(scalars.contains(&((*tag).into(), sigmas[2][i])), "{tag}");
+    }
+
+    let dir = tempfile::tempdir().unwrap();
+    let mut trainer = Trainer::new(small_ppo_lstm(&device), envs(8), config(8 * 32))
+        .unwrap()
+        .with_progress(ProgressMode::Silent)
+        .with_tensorboard(false)
+        .with_run_dir(dir.path())
+        .unwrap();
+    trainer.train().unwrap();
+    let text = std::fs::read_to_string(dir.path().join("metrics.jsonl")).unwrap();
+    assert!(!text.contains("location_sigma"), "{text}");
+}
+
 /// Each update's scalars in the event file, once, at its step: what `metrics.jsonl` holds.
 fn assert_events_match_metrics(dir: &std::path::Path) {
     let events = gbac_ppo::tensorboard::event_files(dir).unwrap();

@@ -477,6 +477,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         metrics.learning_rate = config.learning_rate * lr_frac;
         metrics.explained_variance = explained_variance(&rollout.values, &rollout.returns);
         metrics.glimpse_location = location_moments(&rollout.glimpse_locations);
+        metrics.location_sigma = self.model.location_policy_sigma();
         metrics.probe = probed.into_iter().collect();
         let improved = match (metrics.avg_return_last_100, self.best_avg) {
             (Some(avg), Some(best)) => avg > best,
