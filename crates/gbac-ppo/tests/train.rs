@@ -60,6 +60,33 @@ fn small_ppo_lstm(device: &Device) -> PpoLstm {
     .unwrap()
 }
 
+/// A tiny GBAC for the small Catch: 2 patches of 8, `h_g` 32, LSTMs of 16.
+fn tiny_gbac() -> gbac_networks::GbacConfig {
+    gbac_networks::GbacConfig::new(
+        gbac_networks::FrameShape::new(1, 40, 32),
+        gbac_networks::RetinaConfig::new(8, 2),
+        ActionSpec::Discrete(3),
+    )
+    .with_h_g(32)
+    .with_h_l(16)
+    .with_lstm_hidden(16)
+    .with_locator_hidden(8)
+}
+
+/// A silent trainer of `model` on 8 small Catches writing `dir`, without an event file.
+fn silent_run<A: gbac_networks::Agent + Clone>(
+    model: A,
+    cfg: TrainConfig,
+    dir: &std::path::Path,
+) -> Trainer<A, ThreadedVecEnv<EpisodeStatistics<Catch>>> {
+    Trainer::new(model, envs(8), cfg)
+        .unwrap()
+        .with_progress(ProgressMode::Silent)
+        .with_tensorboard(false)
+        .with_run_dir(dir)
+        .unwrap()
+}
+
 fn config(total: u64) -> TrainConfig {
     TrainConfig {
         num_envs: 8,
@@ -174,25 +201,12 @@ fn a_run_directory_records_metrics_and_resumes() {
 fn the_location_sigma_is_logged_each_update() {
     let device = Device::flex().autodiff();
     let dir = tempfile::tempdir().unwrap();
-    let gbac = gbac_networks::GbacConfig::new(
-        gbac_networks::FrameShape::new(1, 40, 32),
-        gbac_networks::RetinaConfig::new(8, 2),
-        ActionSpec::Discrete(3),
-    )
-    .with_h_g(32)
-    .with_h_l(16)
-    .with_lstm_hidden(16)
-    .with_locator_hidden(8)
-    .with_location_sigma(1.0)
-    .with_learn_location_sigma(true)
-    .init(&device)
-    .unwrap();
-    let mut trainer = Trainer::new(gbac, envs(8), config(8 * 32 * 3))
-        .unwrap()
-        .with_progress(ProgressMode::Silent)
-        .with_tensorboard(false)
-        .with_run_dir(dir.path())
+    let gbac = tiny_gbac()
+        .with_location_sigma(1.0)
+        .with_learn_location_sigma(true)
+        .init(&device)
         .unwrap();
+    let mut trainer = silent_run(gbac, config(8 * 32 * 3), dir.path());
     trainer.train().unwrap();
     let (lines, bad) =
         gbac_ppo::read_json_lines::<gbac_ppo::Metrics>(&dir.path().join("metrics.jsonl")).unwrap();
@@ -214,12 +228,7 @@ fn the_location_sigma_is_logged_each_update() {
     }
 
     let dir = tempfile::tempdir().unwrap();
-    let mut trainer = Trainer::new(small_ppo_lstm(&device), envs(8), config(8 * 32))
-        .unwrap()
-        .with_progress(ProgressMode::Silent)
-        .with_tensorboard(false)
-        .with_run_dir(dir.path())
-        .unwrap();
+    let mut trainer = silent_run(small_ppo_lstm(&device), config(8 * 32), dir.path());
     trainer.train().unwrap();
     let text = std::fs::read_to_string(dir.path().join("metrics.jsonl")).unwrap();
     assert!(!text.contains("location_sigma"), "{text}");
@@ -545,19 +554,7 @@ fn straight_vs_resumed_with<A: gbac_networks::Agent + Clone>(
 fn stop_and_resume_equals_an_uninterrupted_run() {
     let device = Device::flex().autodiff();
     straight_vs_resumed(|| small_ppo_lstm(&device));
-    straight_vs_resumed(|| {
-        gbac_networks::GbacConfig::new(
-            gbac_networks::FrameShape::new(1, 40, 32),
-            gbac_networks::RetinaConfig::new(8, 2),
-            ActionSpec::Discrete(3),
-        )
-        .with_h_g(32)
-        .with_h_l(16)
-        .with_lstm_hidden(16)
-        .with_locator_hidden(8)
-        .init(&device)
-        .unwrap()
-    });
+    straight_vs_resumed(|| tiny_gbac().init(&device).unwrap());
 }
 
 /// CarRacing's shape of run: fewer envs than minibatches (each env's rollout cut into
