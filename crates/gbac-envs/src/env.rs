@@ -144,6 +144,51 @@ pub trait Env: Send {
             std::any::type_name::<Self>()
         )))
     }
+
+    /// What the environment's wrappers have learned over the run so far, as bytes: running
+    /// statistics such as [`NormalizeReward`](crate::wrappers::NormalizeReward)'s return
+    /// variance, without the game. Where the game cannot be saved ([`Env::save_state`] is
+    /// `None`: Box2D, envpool) a checkpoint keeps these, and a resumed run restores them
+    /// into its reseeded games, so their reward scale goes on where it was instead of
+    /// starting again. `None` (the default) when nothing in the stack keeps statistics.
+    /// Wrappers forward their inner environment's and add their own.
+    ///
+    /// ```
+    /// use gbac_envs::native::{Catch, CatchConfig};
+    /// use gbac_envs::wrappers::NormalizeReward;
+    /// use gbac_envs::{Action, Env};
+    ///
+    /// let mut env = NormalizeReward::new(Catch::new(CatchConfig::default()).unwrap(), 0.99)?;
+    /// env.reset(Some(1))?;
+    /// for _ in 0..50 {
+    ///     env.step(Action::Discrete(0))?;
+    /// }
+    /// let saved = env.save_statistics().expect("NormalizeReward keeps statistics");
+    ///
+    /// // Another run's stack, its game started afresh, takes the statistics over.
+    /// let mut next = NormalizeReward::new(Catch::new(CatchConfig::default()).unwrap(), 0.99)?;
+    /// next.load_statistics(&saved)?;
+    /// assert_eq!(next.stats(), env.stats());
+    /// assert!(Catch::new(CatchConfig::default()).unwrap().save_statistics().is_none());
+    /// # Ok::<(), gbac_envs::EnvError>(())
+    /// ```
+    fn save_statistics(&self) -> Option<Vec<u8>> {
+        None
+    }
+
+    /// Restore statistics taken by [`Env::save_statistics`] from a stack built the same way;
+    /// the game itself is left as it is.
+    ///
+    /// # Errors
+    /// [`EnvError::State`] when the bytes are not statistics of this stack (the default
+    /// refuses any, as it keeps none).
+    fn load_statistics(&mut self, statistics: &[u8]) -> Result<(), EnvError> {
+        let _ = statistics;
+        Err(EnvError::State(format!(
+            "{} keeps no statistics to restore",
+            std::any::type_name::<Self>()
+        )))
+    }
 }
 
 impl<E: Env + ?Sized> Env for Box<E> {
@@ -177,5 +222,13 @@ impl<E: Env + ?Sized> Env for Box<E> {
 
     fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
         (**self).load_state(state)
+    }
+
+    fn save_statistics(&self) -> Option<Vec<u8>> {
+        (**self).save_statistics()
+    }
+
+    fn load_statistics(&mut self, statistics: &[u8]) -> Result<(), EnvError> {
+        (**self).load_statistics(statistics)
     }
 }

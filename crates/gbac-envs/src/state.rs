@@ -30,6 +30,28 @@ pub(crate) fn unnest<'a, T: DeserializeOwned>(
     Ok((own, &bytes[8 + len..]))
 }
 
+/// `own` then, when there is one, `inner`: statistics, where the inner stack may keep none.
+pub(crate) fn nest_maybe<T: Serialize>(own: &T, inner: Option<Vec<u8>>) -> Option<Vec<u8>> {
+    let mut out = vec![u8::from(inner.is_some())];
+    out.extend(nest(own, Some(inner.unwrap_or_default()))?);
+    Some(out)
+}
+
+/// Split bytes made by [`nest_maybe`] into the wrapper's part and the inner stack's, if any.
+pub(crate) fn unnest_maybe<'a, T: DeserializeOwned>(
+    bytes: &'a [u8],
+    what: &str,
+) -> Result<(T, Option<&'a [u8]>), EnvError> {
+    let bad = || EnvError::State(format!("not saved {what} statistics"));
+    let (&flag, rest) = bytes.split_first().ok_or_else(bad)?;
+    let (own, inner) = unnest(rest, what)?;
+    match (flag, inner.is_empty()) {
+        (0, true) => Ok((own, None)),
+        (1, _) => Ok((own, Some(inner))),
+        _ => Err(bad()),
+    }
+}
+
 /// A leaf environment's state.
 pub(crate) fn encode<T: Serialize>(state: &T) -> Option<Vec<u8>> {
     serde_json::to_vec(state).ok()

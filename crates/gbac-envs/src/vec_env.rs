@@ -211,6 +211,25 @@ pub trait VecEnv {
             "this VecEnv cannot restore a saved state".into(),
         ))
     }
+
+    /// Every environment's [`Env::save_statistics`] as bytes: what a checkpoint keeps where
+    /// the games themselves cannot be saved, so a resumed run's reseeded games keep their
+    /// wrappers' running statistics. `None` (the default) when no environment keeps any.
+    fn save_statistics(&self) -> Option<Vec<u8>> {
+        None
+    }
+
+    /// Restore statistics taken by [`VecEnv::save_statistics`] from a batch built the same
+    /// way; the games are left as they are.
+    ///
+    /// # Errors
+    /// [`EnvError::State`] when the bytes do not fit the batch (the default refuses any).
+    fn load_statistics(&mut self, statistics: &[u8]) -> Result<(), EnvError> {
+        let _ = statistics;
+        Err(EnvError::State(
+            "this VecEnv keeps no statistics to restore".into(),
+        ))
+    }
 }
 
 /// Per-environment results of one step, filled in parallel.
@@ -574,6 +593,39 @@ impl<E: Env> VecEnv for ThreadedVecEnv<E> {
         self.is_reset = true;
         Ok(())
     }
+
+    fn save_statistics(&self) -> Option<Vec<u8>> {
+        let all: Vec<Option<Vec<u8>>> = self.envs.iter().map(Env::save_statistics).collect();
+        if all.iter().all(Option::is_none) {
+            return None;
+        }
+        crate::state::encode(&all)
+    }
+
+    fn load_statistics(&mut self, statistics: &[u8]) -> Result<(), EnvError> {
+        let all: Vec<Option<Vec<u8>>> =
+            crate::state::decode(statistics, "ThreadedVecEnv statistics")?;
+        if all.len() != self.envs.len() {
+            return Err(EnvError::State(format!(
+                "the saved statistics are of {} envs, this batch has {}",
+                all.len(),
+                self.envs.len()
+            )));
+        }
+        for (i, (env, s)) in self.envs.iter_mut().zip(&all).enumerate() {
+            match s {
+                Some(s) => env.load_statistics(s)?,
+                None if env.save_statistics().is_some() => {
+                    return Err(EnvError::State(format!(
+                        "the saved statistics hold none for env {i}, which keeps some: the \
+                         batch was built differently"
+                    )));
+                }
+                None => {}
+            }
+        }
+        Ok(())
+    }
 }
 
 impl<V: VecEnv + ?Sized> VecEnv for Box<V> {
@@ -619,5 +671,13 @@ impl<V: VecEnv + ?Sized> VecEnv for Box<V> {
 
     fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
         (**self).load_state(state)
+    }
+
+    fn save_statistics(&self) -> Option<Vec<u8>> {
+        (**self).save_statistics()
+    }
+
+    fn load_statistics(&mut self, statistics: &[u8]) -> Result<(), EnvError> {
+        (**self).load_statistics(statistics)
     }
 }

@@ -118,3 +118,37 @@ fn a_state_of_another_configuration_is_refused() {
     let err = small.load_state(b"garbage").unwrap_err().to_string();
     assert!(err.contains("not a saved Catch state"), "{err}");
 }
+
+/// A batch's statistics go over to another batch built the same way, env by env, apart
+/// from the games' state; a batch of another size or without statistics refuses them.
+#[test]
+fn a_batch_hands_its_wrappers_statistics_to_a_new_batch() {
+    use gbac_envs::wrappers::NormalizeReward;
+    let batch = |n: usize| {
+        ThreadedVecEnv::new(
+            (0..n)
+                .map(|_| NormalizeReward::new(EpisodeStatistics::new(catch()), 0.99).unwrap())
+                .collect(),
+        )
+        .unwrap()
+    };
+    let mut a = batch(3);
+    a.reset(1).unwrap();
+    for t in 0..40 {
+        a.step(&Actions::Discrete(vec![t % 3, (t + 1) % 3, 2]))
+            .unwrap();
+    }
+    let saved = a.save_statistics().expect("the batch keeps statistics");
+    let mut b = batch(3);
+    assert_ne!(b.save_statistics().as_ref(), Some(&saved));
+    b.load_statistics(&saved).unwrap();
+    assert_eq!(b.save_statistics(), Some(saved.clone()));
+    // Statistics only: b's games were never reset and still refuse to step.
+    assert!(b.step(&Actions::Discrete(vec![0, 0, 0])).is_err());
+
+    let err = batch(2).load_statistics(&saved).unwrap_err();
+    assert!(err.to_string().contains("3 envs"), "{err}");
+    let mut plain = ThreadedVecEnv::new(vec![EpisodeStatistics::new(catch())]).unwrap();
+    assert!(plain.save_statistics().is_none());
+    assert!(plain.load_statistics(&saved).is_err());
+}

@@ -400,3 +400,56 @@ fn normalize_reward_clips_at_ten() {
     }
     assert_eq!(env.step(NOOP).unwrap().reward, 10.0);
 }
+
+/// A game that cannot be saved (as envpool's and Box2D's): the return normaliser's
+/// statistics still can, through the wrappers around it, and a fresh stack takes them over.
+#[test]
+fn the_return_normalisers_statistics_outlive_an_unsavable_game() {
+    let stack = || {
+        let env = ScriptedEnv::new(spec(), 5).with_rewards(vec![1.0, -2.0, 0.5]);
+        FrameStack::new(
+            NormalizeReward::new(EpisodeStatistics::new(env), 0.99).unwrap(),
+            2,
+        )
+        .unwrap()
+    };
+    let mut env = stack();
+    env.reset(Some(1)).unwrap();
+    for _ in 0..12 {
+        env.step(NOOP).unwrap();
+    }
+    assert!(
+        env.save_state().is_none(),
+        "the scripted game cannot be saved"
+    );
+    let saved = env
+        .save_statistics()
+        .expect("NormalizeReward keeps statistics");
+    let mut next = stack();
+    assert_ne!(next.inner().stats(), env.inner().stats());
+    next.load_statistics(&saved).unwrap();
+    assert_eq!(next.inner().stats(), env.inner().stats());
+    // The next rewards are scaled the same from there on.
+    next.reset(Some(2)).unwrap();
+    let mut twin = stack();
+    twin.load_statistics(&saved).unwrap();
+    twin.reset(Some(2)).unwrap();
+    for _ in 0..4 {
+        assert_eq!(
+            next.step(NOOP).unwrap().reward,
+            twin.step(NOOP).unwrap().reward
+        );
+    }
+
+    // A stack without statistics has none, refuses some, and the wrong bytes are an error.
+    let mut plain = EpisodeStatistics::new(ScriptedEnv::new(spec(), 5));
+    assert!(plain.save_statistics().is_none());
+    assert!(matches!(
+        plain.load_statistics(&saved),
+        Err(EnvError::State(_))
+    ));
+    assert!(matches!(
+        next.load_statistics(b"xx"),
+        Err(EnvError::State(_))
+    ));
+}

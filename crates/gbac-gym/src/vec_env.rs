@@ -275,4 +275,13 @@ impl VecEnv for GymVecEnv {
         self.is_reset = true;
         Ok(())
     }
+
+    fn save_statistics(&self) -> Option<Vec<u8>> {
+        self.inner.save_statistics()
+    }
+
+    fn load_statistics(&mut self, statistics: &[u8]) -> Result<(), EnvError> {
+        // The statistics live in the Rust wrappers; the Python games are not touched.
+        self.inner.load_statistics(statistics)
+    }
 }

@@ -355,4 +355,11 @@ fn atari_batches_save_and_restore_exactly() {
     let mut car = car.build().unwrap();
     car.reset(1).unwrap();
     assert!(car.save_state().is_none());
+    // What its Rust wrappers learn (the return normaliser's statistics) is kept apart, for
+    // the restarted games to go on with.
+    let statistics = car
+        .save_statistics()
+        .expect("CarRacing normalises its returns");
+    car.load_statistics(&statistics).unwrap();
+    assert_eq!(car.save_statistics(), Some(statistics));
 }

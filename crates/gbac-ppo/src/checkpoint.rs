@@ -67,6 +67,14 @@ pub struct CheckpointMeta {
     /// The observation normaliser's statistics, when the run normalises observations.
     #[serde(default)]
     pub obs_norm: Option<gbac_envs::wrappers::RunningMeanStd>,
+    /// The environments' wrapper statistics ([`VecEnv::save_statistics`]: e.g. the return
+    /// normaliser's), kept even where the games cannot be saved, so a resume that restarts
+    /// them keeps its reward scale. `None` when no wrapper keeps any (or the checkpoint
+    /// predates this field).
+    ///
+    /// [`VecEnv::save_statistics`]: gbac_envs::VecEnv::save_statistics
+    #[serde(default)]
+    pub env_statistics: Option<Vec<u8>>,
 }
 
 /// A checkpoint's parts, in memory.

@@ -20,6 +20,7 @@ fn meta() -> CheckpointMeta {
         elapsed_s: 12.5,
         config,
         obs_norm: None,
+        env_statistics: Some(vec![4, 5, 6]),
     }
 }
 

@@ -3,9 +3,9 @@
 
 use burn::module::Module;
 use burn::tensor::Device;
-use gbac_envs::ThreadedVecEnv;
 use gbac_envs::native::{Catch, CatchConfig};
 use gbac_envs::wrappers::EpisodeStatistics;
+use gbac_envs::{ActionSpace, Actions, EnvError, FrameShape, ThreadedVecEnv, VecEnv, VecStep};
 use gbac_networks::cnn::ConvLayer;
 use gbac_networks::{ActionSpec, PpoLstm, PpoLstmConfig};
 use gbac_ppo::{ProgressMode, TrainConfig, Trainer};
@@ -376,32 +376,50 @@ fn checkpoints_follow_their_interval() {
     }
 }
 
+/// A batch whose games cannot be saved (as envpool's and Box2D CarRacing's), around `V`: it
+/// forwards the wrappers' statistics, and records the statistics it was given on a resume.
+struct Forgetful<V>(V, std::sync::Arc<std::sync::Mutex<Option<Vec<u8>>>>);
+
+impl<V: VecEnv> Forgetful<V> {
+    fn new(inner: V) -> Self {
+        Self(inner, Default::default())
+    }
+}
+
+impl<V: VecEnv> VecEnv for Forgetful<V> {
+    fn num_envs(&self) -> usize {
+        self.0.num_envs()
+    }
+    fn observation_spec(&self) -> FrameShape {
+        self.0.observation_spec()
+    }
+    fn action_space(&self) -> &ActionSpace {
+        self.0.action_space()
+    }
+    fn reset(&mut self, seed: u64) -> Result<&[u8], EnvError> {
+        self.0.reset(seed)
+    }
+    fn step(&mut self, actions: &Actions) -> Result<VecStep<'_>, EnvError> {
+        self.0.step(actions)
+    }
+    fn observations(&self) -> &[u8] {
+        self.0.observations()
+    }
+    fn save_statistics(&self) -> Option<Vec<u8>> {
+        self.0.save_statistics()
+    }
+    fn load_statistics(&mut self, statistics: &[u8]) -> Result<(), EnvError> {
+        self.0.load_statistics(statistics)?;
+        // What the batch holds now, read back from the envs themselves.
+        *self.1.lock().unwrap() = self.0.save_statistics();
+        Ok(())
+    }
+}
+
 /// Envs that cannot save their state: the checkpoint holds none, and the resume restarts
 /// them and says so (`resumed_exactly`); envs that can are restored.
 #[test]
 fn a_resume_says_whether_the_envs_were_restored() {
-    use gbac_envs::{ActionSpace, Actions, EnvError, FrameShape, VecEnv, VecStep};
-    struct Forgetful(ThreadedVecEnv<EpisodeStatistics<Catch>>);
-    impl VecEnv for Forgetful {
-        fn num_envs(&self) -> usize {
-            self.0.num_envs()
-        }
-        fn observation_spec(&self) -> FrameShape {
-            self.0.observation_spec()
-        }
-        fn action_space(&self) -> &ActionSpace {
-            self.0.action_space()
-        }
-        fn reset(&mut self, seed: u64) -> Result<&[u8], EnvError> {
-            self.0.reset(seed)
-        }
-        fn step(&mut self, actions: &Actions) -> Result<VecStep<'_>, EnvError> {
-            self.0.step(actions)
-        }
-        fn observations(&self) -> &[u8] {
-            self.0.observations()
-        }
-    }
     let device = Device::flex().autodiff();
     for savable in [true, false] {
         let dir = tempfile::tempdir().unwrap();
@@ -409,7 +427,7 @@ fn a_resume_says_whether_the_envs_were_restored() {
             if savable {
                 Box::new(envs(8))
             } else {
-                Box::new(Forgetful(envs(8)))
+                Box::new(Forgetful::new(envs(8)))
             }
         };
         let mut trainer = Trainer::new(small_ppo_lstm(&device), make(), config(8 * 32 * 2))
@@ -425,6 +443,46 @@ fn a_resume_says_whether_the_envs_were_restored() {
         let resumed = Trainer::resume(dir.path(), small_ppo_lstm(&device), make()).unwrap();
         assert_eq!(resumed.resumed_exactly(), Some(savable));
     }
+}
+
+/// Games that cannot be saved restart on a resume, but their return normaliser goes on
+/// with the statistics it had: the checkpoint keeps them apart from the games, and the
+/// resumed envs hold exactly those.
+#[test]
+fn a_resume_that_restarts_the_games_keeps_the_return_normaliser() {
+    use gbac_envs::wrappers::NormalizeReward;
+    let make = || {
+        let envs = (0..8)
+            .map(|_| {
+                NormalizeReward::new(
+                    EpisodeStatistics::new(Catch::new(small_catch()).unwrap()),
+                    0.99,
+                )
+                .unwrap()
+            })
+            .collect();
+        Forgetful::new(ThreadedVecEnv::new(envs).unwrap())
+    };
+    let device = Device::flex().autodiff();
+    let dir = tempfile::tempdir().unwrap();
+    let mut trainer = Trainer::new(small_ppo_lstm(&device), make(), config(8 * 32 * 2))
+        .unwrap()
+        .with_progress(ProgressMode::Silent)
+        .with_run_dir(dir.path())
+        .unwrap();
+    trainer.train_until(1).unwrap();
+    drop(trainer);
+    let ckpt = gbac_ppo::Checkpoint::load(&dir.path().join("latest.ckpt")).unwrap();
+    assert!(ckpt.env_state.is_empty(), "the games were not saved");
+    let saved = ckpt.meta.env_statistics.expect("the statistics were");
+    // They are the trained envs' (256 steps seen), not a fresh batch's.
+    assert_ne!(Some(&saved), make().save_statistics().as_ref());
+
+    let envs = make();
+    let given = std::sync::Arc::clone(&envs.1);
+    let resumed = Trainer::resume(dir.path(), small_ppo_lstm(&device), envs).unwrap();
+    assert_eq!(resumed.resumed_exactly(), Some(false));
+    assert_eq!(given.lock().unwrap().as_ref(), Some(&saved));
 }
 
 /// A log whose last line a crash cut short gets no record glued onto it, resumed or not.

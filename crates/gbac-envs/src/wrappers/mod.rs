@@ -24,7 +24,8 @@ pub use episode::{EpisodeStatistics, TimeLimit};
 pub use image::{AreaResize, FrameStack, Grayscale, GrayscaleMethod, Resize, gray_plane};
 pub use normalize::{NormalizeReward, ObservationNormalizer, RunningMeanStd};
 
-/// Forwards the internals a wrapper does not change to its `inner` env.
+/// Forwards the internals a wrapper does not change to its `inner` env: lives, action names
+/// and the wrappers' running statistics.
 macro_rules! forward_internals {
     () => {
         fn lives(&self) -> Option<u32> {
@@ -33,6 +34,14 @@ macro_rules! forward_internals {
 
         fn action_meanings(&self) -> Vec<String> {
             self.inner.action_meanings()
+        }
+
+        fn save_statistics(&self) -> Option<Vec<u8>> {
+            self.inner.save_statistics()
+        }
+
+        fn load_statistics(&mut self, statistics: &[u8]) -> Result<(), $crate::EnvError> {
+            self.inner.load_statistics(statistics)
         }
     };
 }

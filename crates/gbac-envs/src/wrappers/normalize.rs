@@ -4,7 +4,7 @@
 use crate::env::{Env, Reset, Step};
 use crate::error::EnvError;
 use crate::space::Action;
-use crate::wrappers::{forward_internals, forward_spaces, inner_access};
+use crate::wrappers::{forward_spaces, inner_access};
 
 /// Running mean and variance of a vector of values, merged batch by batch with the
 /// parallel-variance formula, starting from mean 0, variance 1 and a pseudo-count of
@@ -251,8 +251,38 @@ impl<E: Env> Env for NormalizeReward<E> {
         Ok(())
     }
 
+    /// The return statistics (not the episode's running discounted return, which belongs
+    /// to the game), nested with the inner stack's.
+    fn save_statistics(&self) -> Option<Vec<u8>> {
+        crate::state::nest_maybe(&self.stats, self.inner.save_statistics())
+    }
+
+    fn load_statistics(&mut self, statistics: &[u8]) -> Result<(), EnvError> {
+        let (stats, inner) = crate::state::unnest_maybe(statistics, "NormalizeReward")?;
+        match inner {
+            Some(inner) => self.inner.load_statistics(inner)?,
+            None if self.inner.save_statistics().is_some() => {
+                return Err(EnvError::State(
+                    "the saved NormalizeReward statistics hold none for the wrappers inside it, \
+                     which keep some: the stack was built differently"
+                        .into(),
+                ));
+            }
+            None => {}
+        }
+        self.stats = stats;
+        Ok(())
+    }
+
     forward_spaces!();
-    forward_internals!();
+
+    fn lives(&self) -> Option<u32> {
+        self.inner.lives()
+    }
+
+    fn action_meanings(&self) -> Vec<String> {
+        self.inner.action_meanings()
+    }
 
     fn reset(&mut self, seed: Option<u64>) -> Result<Reset<'_>, EnvError> {
         self.inner.reset(seed)

@@ -63,7 +63,8 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             // The envs cannot be restored: restart them with seeds no earlier run used.
             eprintln!(
                 "resume: {} holds no environment state (these envs cannot save it, or saving \
-                 failed): the envs restart from a reseeded reset, so the run is not exact",
+                 failed): the envs restart from a reseeded reset (their wrappers' statistics, where \
+                 the checkpoint holds them, go on), so the run is not exact",
                 run.latest().display()
             );
             let seed = trainer
@@ -71,6 +72,28 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                 .seed
                 .wrapping_add(m.update.wrapping_mul(trainer.config.num_envs as u64));
             trainer.envs.reset(seed)?;
+            // The games restart; what their wrappers learned (the return normaliser's
+            // statistics) goes on.
+            match &m.env_statistics {
+                Some(statistics) => {
+                    trainer
+                        .envs
+                        .load_statistics(statistics)
+                        .map_err(|e| PpoError::Checkpoint {
+                            path: run.latest(),
+                            reason: format!(
+                                "its environment statistics do not fit these envs: {e}"
+                            ),
+                        })?
+                }
+                None if trainer.envs.save_statistics().is_some() => eprintln!(
+                    "resume: {} holds no statistics of the env wrappers (written by an older \
+                     gbac): they start again, so the reward scale of return normalisation \
+                     restarts",
+                    run.latest().display()
+                ),
+                None => {}
+            }
         }
         // Restored frames were counted in the saved statistics; a restart's are new.
         let n = trainer.config.num_envs;
@@ -92,6 +115,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             elapsed_s: self.elapsed_before + started.elapsed().as_secs_f64(),
             config: self.config.clone(),
             obs_norm: self.observer.normalizer().map(|n| n.stats().clone()),
+            env_statistics: self.envs.save_statistics(),
         }
     }
 
