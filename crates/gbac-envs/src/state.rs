@@ -52,6 +52,23 @@ pub(crate) fn unnest_maybe<'a, T: DeserializeOwned>(
     }
 }
 
+/// Loads `saved` (an inner stack's part of some statistics) into `env`; with none saved,
+/// refuses an `env` that keeps statistics (built otherwise than the saved one), naming `what`.
+pub(crate) fn load_statistics_into<E: crate::Env + ?Sized>(
+    env: &mut E,
+    saved: Option<&[u8]>,
+    what: &str,
+) -> Result<(), EnvError> {
+    match saved {
+        Some(saved) => env.load_statistics(saved),
+        None if env.save_statistics().is_some() => Err(EnvError::State(format!(
+            "the saved statistics hold none for {what}, which keeps some: it was built \
+             differently"
+        ))),
+        None => Ok(()),
+    }
+}
+
 /// A leaf environment's state.
 pub(crate) fn encode<T: Serialize>(state: &T) -> Option<Vec<u8>> {
     serde_json::to_vec(state).ok()

@@ -613,16 +613,7 @@ impl<E: Env> VecEnv for ThreadedVecEnv<E> {
             )));
         }
         for (i, (env, s)) in self.envs.iter_mut().zip(&all).enumerate() {
-            match s {
-                Some(s) => env.load_statistics(s)?,
-                None if env.save_statistics().is_some() => {
-                    return Err(EnvError::State(format!(
-                        "the saved statistics hold none for env {i}, which keeps some: the \
-                         batch was built differently"
-                    )));
-                }
-                None => {}
-            }
+            crate::state::load_statistics_into(env, s.as_deref(), &format!("env {i}"))?;
         }
         Ok(())
     }

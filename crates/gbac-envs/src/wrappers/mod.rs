@@ -25,16 +25,11 @@ pub use image::{AreaResize, FrameStack, Grayscale, GrayscaleMethod, Resize, gray
 pub use normalize::{NormalizeReward, ObservationNormalizer, RunningMeanStd};
 
 /// Forwards the internals a wrapper does not change to its `inner` env: lives, action names
-/// and the wrappers' running statistics.
+/// and the wrappers' running statistics (`(without statistics)`: the first two, for a
+/// wrapper that keeps statistics of its own).
 macro_rules! forward_internals {
     () => {
-        fn lives(&self) -> Option<u32> {
-            self.inner.lives()
-        }
-
-        fn action_meanings(&self) -> Vec<String> {
-            self.inner.action_meanings()
-        }
+        forward_internals!(without statistics);
 
         fn save_statistics(&self) -> Option<Vec<u8>> {
             self.inner.save_statistics()
@@ -42,6 +37,15 @@ macro_rules! forward_internals {
 
         fn load_statistics(&mut self, statistics: &[u8]) -> Result<(), $crate::EnvError> {
             self.inner.load_statistics(statistics)
+        }
+    };
+    (without statistics) => {
+        fn lives(&self) -> Option<u32> {
+            self.inner.lives()
+        }
+
+        fn action_meanings(&self) -> Vec<String> {
+            self.inner.action_meanings()
         }
     };
 }

@@ -4,7 +4,7 @@
 use crate::env::{Env, Reset, Step};
 use crate::error::EnvError;
 use crate::space::Action;
-use crate::wrappers::{forward_spaces, inner_access};
+use crate::wrappers::{forward_internals, forward_spaces, inner_access};
 
 /// Running mean and variance of a vector of values, merged batch by batch with the
 /// parallel-variance formula, starting from mean 0, variance 1 and a pseudo-count of
@@ -259,30 +259,17 @@ impl<E: Env> Env for NormalizeReward<E> {
 
     fn load_statistics(&mut self, statistics: &[u8]) -> Result<(), EnvError> {
         let (stats, inner) = crate::state::unnest_maybe(statistics, "NormalizeReward")?;
-        match inner {
-            Some(inner) => self.inner.load_statistics(inner)?,
-            None if self.inner.save_statistics().is_some() => {
-                return Err(EnvError::State(
-                    "the saved NormalizeReward statistics hold none for the wrappers inside it, \
-                     which keep some: the stack was built differently"
-                        .into(),
-                ));
-            }
-            None => {}
-        }
+        crate::state::load_statistics_into(
+            &mut self.inner,
+            inner,
+            "the stack inside NormalizeReward",
+        )?;
         self.stats = stats;
         Ok(())
     }
 
     forward_spaces!();
-
-    fn lives(&self) -> Option<u32> {
-        self.inner.lives()
-    }
-
-    fn action_meanings(&self) -> Vec<String> {
-        self.inner.action_meanings()
-    }
+    forward_internals!(without statistics);
 
     fn reset(&mut self, seed: Option<u64>) -> Result<Reset<'_>, EnvError> {
         self.inner.reset(seed)

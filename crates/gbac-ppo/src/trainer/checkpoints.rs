@@ -115,7 +115,8 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             elapsed_s: self.elapsed_before + started.elapsed().as_secs_f64(),
             config: self.config.clone(),
             obs_norm: self.observer.normalizer().map(|n| n.stats().clone()),
-            env_statistics: self.envs.save_statistics(),
+            // Only `latest.ckpt` (what a resume reads) carries them: see `checkpoint`.
+            env_statistics: None,
         }
     }
 
@@ -126,7 +127,10 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             reason,
         };
         Ok(Checkpoint {
-            meta: self.meta(started),
+            meta: CheckpointMeta {
+                env_statistics: self.envs.save_statistics(),
+                ..self.meta(started)
+            },
             model: model_bytes(&self.model).map_err(bad)?,
             optim_main: self
                 .optimizers
