@@ -400,6 +400,31 @@ mod tests {
         );
     }
 
+    /// A metrics line reads back the very f64 it wrote, also where serde_json's default
+    /// parser lands one ulp off (it reads 1.0002103270784595 as 1.0002103270784597).
+    #[test]
+    fn metrics_read_back_the_exact_values_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.jsonl");
+        let mut m = Metrics::from_stats(3, 96, &UpdateStats::default());
+        m.location_sigma = Some([1.000_178_911_864_427_8, 1.000_210_327_078_459_5]);
+        m.explained_variance = 1.000_210_327_078_459_5;
+        let mut out = JsonLines::append(&path).unwrap();
+        out.write(&m).unwrap();
+        drop(out);
+        let (lines, bad) = read_json_lines::<Metrics>(&path).unwrap();
+        assert_eq!(bad, 0);
+        let bits = |s: [f64; 2]| s.map(f64::to_bits);
+        assert_eq!(
+            bits(lines[0].location_sigma.unwrap()),
+            bits(m.location_sigma.unwrap())
+        );
+        assert_eq!(
+            lines[0].explained_variance.to_bits(),
+            m.explained_variance.to_bits()
+        );
+    }
+
     #[test]
     fn location_moments_by_hand() {
         assert_eq!(super::location_moments(&[]), None);
