@@ -1,0 +1,106 @@
+//! Packing: blocks of `A` and `B` copied into the order the micro-kernel reads them, padded
+//! with zeros to whole tiles.
+
+use crate::MatRef;
+
+/// A reusable packing buffer whose data starts on a 64-byte boundary.
+#[derive(Default)]
+pub(crate) struct Buffer {
+    raw: Vec<f32>,
+}
+
+impl Buffer {
+    /// `len` floats, 64-byte aligned (their old contents are overwritten by the packers).
+    fn take(&mut self, len: usize) -> &mut [f32] {
+        const ALIGN: usize = 16; // floats
+        if self.raw.len() < len + ALIGN {
+            self.raw = vec![0.0; len + ALIGN];
+        }
+        let offset = self.raw.as_ptr().align_offset(64).min(ALIGN);
+        &mut self.raw[offset..offset + len]
+    }
+
+    /// `A[ic..ic + mc, pc..pc + kc]` as panels of `mr` rows: panel `i`, depth `p`, row `r` at
+    /// `(i * kc + p) * mr + r`.
+    pub fn pack_a(
+        &mut self,
+        a: MatRef<'_>,
+        ic: usize,
+        mc: usize,
+        pc: usize,
+        kc: usize,
+        mr: usize,
+    ) -> &[f32] {
+        let panels = mc.div_ceil(mr);
+        let buf = self.take(panels * kc * mr);
+        let (rs, cs) = (a.row_stride, a.col_stride);
+        for i in 0..panels {
+            let panel = &mut buf[i * kc * mr..(i + 1) * kc * mr];
+            let r0 = i * mr;
+            let rows = mr.min(mc - r0);
+            if rows < mr {
+                panel.fill(0.0);
+            }
+            if cs == 1 {
+                // Rows contiguous: read each row along k.
+                for r in 0..rows {
+                    let start = (ic + r0 + r) * rs + pc;
+                    let src = &a.data[start..start + kc];
+                    for (p, &v) in src.iter().enumerate() {
+                        panel[p * mr + r] = v;
+                    }
+                }
+            } else {
+                // Columns contiguous (or neither): read each column across the panel's rows.
+                for p in 0..kc {
+                    let base = (ic + r0) * rs + (pc + p) * cs;
+                    let dst = &mut panel[p * mr..p * mr + rows];
+                    for (r, d) in dst.iter_mut().enumerate() {
+                        *d = a.data[base + r * rs];
+                    }
+                }
+            }
+        }
+        buf
+    }
+
+    /// `B[pc..pc + kc, jc..jc + nc]` as panels of `nr` columns: panel `j`, depth `p`,
+    /// column `q` at `(j * kc + p) * nr + q`.
+    pub fn pack_b(
+        &mut self,
+        b: MatRef<'_>,
+        pc: usize,
+        kc: usize,
+        jc: usize,
+        nc: usize,
+        nr: usize,
+    ) -> &[f32] {
+        let panels = nc.div_ceil(nr);
+        let buf = self.take(panels * kc * nr);
+        let (rs, cs) = (b.row_stride, b.col_stride);
+        for j in 0..panels {
+            let panel = &mut buf[j * kc * nr..(j + 1) * kc * nr];
+            let c0 = j * nr;
+            let cols = nr.min(nc - c0);
+            if cols < nr {
+                panel.fill(0.0);
+            }
+            if cs == 1 {
+                // Rows contiguous: copy `cols` floats per depth.
+                for p in 0..kc {
+                    let start = (pc + p) * rs + jc + c0;
+                    panel[p * nr..p * nr + cols].copy_from_slice(&b.data[start..start + cols]);
+                }
+            } else {
+                // Columns contiguous (or neither): read each column along k.
+                for q in 0..cols {
+                    let base = pc * rs + (jc + c0 + q) * cs;
+                    for p in 0..kc {
+                        panel[p * nr + q] = b.data[base + p * rs];
+                    }
+                }
+            }
+        }
+        buf
+    }
+}
