@@ -299,6 +299,8 @@ const MODELS: [&str; 6] = [
 fn main() {
     let mut c = support::criterion();
     let device = default_device().autodiff();
+    let threads = gbac_gemm::pool::threads();
+    let peak_before = gbac_gemm::peak::fma_peak(threads).unwrap_or(f64::NAN);
     let roof_before = gemm_roof();
     let mut flops = std::collections::HashMap::new();
     for name in MODELS {
@@ -333,6 +335,10 @@ fn main() {
     // The lower of the two: the machine's speed drifts within a run on a shared host, and the
     // fraction of the roof should not flatter the models.
     let roof = roof_before.min(roof_after);
+    // The physical roof, measured the same way: the higher reading (a drift can only lower
+    // what the FMA chains reach, so the higher one is nearer the CPU's peak).
+    let peak_after = gbac_gemm::peak::fma_peak(threads).unwrap_or(f64::NAN);
+    let peak = peak_before.max(peak_after);
 
     println!(
         "\nnetworks on {} (ms per call, medians)",
@@ -342,9 +348,13 @@ fn main() {
         "roof: burn-flex fp32 matmul (n = 1024, 2048, both cores) {roof_before:.0} GFLOP/s before the models, {roof_after:.0} after; the fractions below use {roof:.0}"
     );
     println!(
-        "| model | rollout step, 8 envs | minibatch 2x128 fwd+bwd+Adam | of which fwd+bwd | fwd+bwd GFLOP | GFLOP/s | of roof | projected env-steps/s |"
+        "FMA peak (independent FMA chains, {threads} threads, {:?} vectors): {peak_before:.0} GFLOP/s before the models, {peak_after:.0} after; the fractions below use {peak:.0}",
+        gbac_gemm::Isa::detect()
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!(
+        "| model | rollout step, 8 envs | minibatch 2x128 fwd+bwd+Adam | of which fwd+bwd | fwd+bwd GFLOP | GFLOP/s | of burn-flex's matmul | of FMA peak | projected env-steps/s |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
     for name in MODELS {
         let (r, m, fb) = (
             ms(&format!("{name} rollout")),
@@ -354,12 +364,13 @@ fn main() {
         let gflop = flops.get(name).copied().unwrap_or(0.0) / 1e9;
         let rate = fb.map(|t| gflop / (t / 1e3));
         println!(
-            "| {name} | {} | {} | {} | {gflop:.2} | {} | {} | {} |",
+            "| {name} | {} | {} | {} | {gflop:.2} | {} | {} | {} | {} |",
             fmt_ms(r),
             fmt_ms(m),
             fmt_ms(fb),
             rate.map_or("-".into(), |g| format!("{g:.0}")),
             rate.map_or("-".into(), |g| format!("{:.0}%", 100.0 * g / roof)),
+            rate.map_or("-".into(), |g| format!("{:.0}%", 100.0 * g / peak)),
             projected(r, m)
         );
     }
@@ -383,7 +394,11 @@ fn main() {
     let part = |key: &str, gflop: f64| {
         ms(key).map_or("-".into(), |t| {
             let g = gflop / (t / 1e3);
-            format!("{g:.0} GFLOP/s, {:.0}% of roof", 100.0 * g / roof)
+            format!(
+                "{g:.0} GFLOP/s, {:.0}% of burn-flex's matmul, {:.0}% of FMA peak",
+                100.0 * g / roof,
+                100.0 * g / peak
+            )
         })
     };
     println!(
