@@ -96,146 +96,166 @@ fn main() {
         "{:42} {:>9} {:>9} {:>9} {:>9} {:>9} {:>7}",
         "GFLOP/s", "gbac", "gbac 1t", "gemm", "gemm 1t", "mmul 1t", "gbac %"
     );
-    for &(name, m, n, k, ta, tb) in SHAPES {
-        let a = values(m * k, 1);
-        let b = values(k * n, 2);
-        let flop = 2.0 * (m * n * k) as f64;
-        // A's and B's strides as views: transposed operands are stored transposed.
-        let (a_rs, a_cs) = if ta { (1, m) } else { (k, 1) };
-        let (b_rs, b_cs) = if tb { (1, k) } else { (n, 1) };
-        let av = MatRef::new(&a, m, k, a_rs, a_cs);
-        let bv = MatRef::new(&b, k, n, b_rs, b_cs);
+    for &shape in SHAPES {
+        let case = Case::new(shape);
+        let (m, n) = (case.m, case.n);
+        let flop = 2.0 * (m * n * case.k) as f64;
         let c = std::cell::RefCell::new(vec![0.0f32; m * n]);
         let ours = |par| {
             let mut c = c.borrow_mut();
-            gemm_with(isa, MatMut::row_major(&mut c, m, n), av, bv, false, par);
+            gemm_with(
+                isa,
+                MatMut::row_major(&mut c, m, n),
+                case.a(),
+                case.b(),
+                false,
+                par,
+            );
         };
-        let theirs = |par: gemm::Parallelism| {
-            let mut c = c.borrow_mut();
-            // SAFETY: every operand holds its view (checked by MatRef::new above).
-            unsafe {
-                gemm::gemm(
-                    m,
-                    n,
-                    k,
-                    c.as_mut_ptr(),
-                    1,
-                    n as isize,
-                    false,
-                    a.as_ptr(),
-                    a_cs as isize,
-                    a_rs as isize,
-                    b.as_ptr(),
-                    b_cs as isize,
-                    b_rs as isize,
-                    0.0f32,
-                    1.0f32,
-                    false,
-                    false,
-                    false,
-                    par,
-                )
-            }
-        };
-        // The `gemm` crate on every core: its product cut into row blocks, one per core, each
-        // on gbac-gemm's pool (the crate's own threads need its `rayon` feature).
-        let theirs_halves = || {
-            let mut c = c.borrow_mut();
-            let out = SendPtr(c.as_mut_ptr());
-            pool::run(threads, &|part| {
-                let (lo, hi) = (m * part / threads, m * (part + 1) / threads);
-                let out = &out;
-                // SAFETY: the parts write disjoint row blocks of C; the operands hold their
-                // views.
-                unsafe {
-                    gemm::gemm(
-                        hi - lo,
-                        n,
-                        k,
-                        out.0.add(lo * n),
-                        1,
-                        n as isize,
-                        false,
-                        a.as_ptr().add(lo * a_rs),
-                        a_cs as isize,
-                        a_rs as isize,
-                        b.as_ptr(),
-                        b_cs as isize,
-                        b_rs as isize,
-                        0.0f32,
-                        1.0f32,
-                        false,
-                        false,
-                        false,
-                        gemm::Parallelism::None,
-                    )
-                }
+        // The `gemm` crate on one thread, and on every core: its product cut into row blocks,
+        // one per core, on gbac-gemm's pool (the crate's own threads need its `rayon`
+        // feature).
+        let theirs = |parts: usize| {
+            let out = SendPtr(c.borrow_mut().as_mut_ptr());
+            let out = &out;
+            pool::run(parts, &|part| {
+                // SAFETY: the parts write disjoint row blocks of C, which `c` holds.
+                unsafe { case.gemm_crate(out.0, m * part / parts..m * (part + 1) / parts) }
             });
         };
         let mmul = || {
-            let mut c = c.borrow_mut();
-            // SAFETY: as above.
-            unsafe {
-                matrixmultiply::sgemm(
-                    m,
-                    k,
-                    n,
-                    1.0,
-                    a.as_ptr(),
-                    a_rs as isize,
-                    a_cs as isize,
-                    b.as_ptr(),
-                    b_rs as isize,
-                    b_cs as isize,
-                    0.0,
-                    c.as_mut_ptr(),
-                    n as isize,
-                    1,
-                )
-            }
+            // SAFETY: `c` holds C.
+            unsafe { case.matrixmultiply(c.borrow_mut().as_mut_ptr()) }
         };
         let r = rates(
             flop,
             &mut [
                 &mut || ours(Parallelism::Pool),
                 &mut || ours(Parallelism::Sequential),
-                &mut || theirs_halves(),
-                &mut || theirs(gemm::Parallelism::None),
+                &mut || theirs(threads),
+                &mut || theirs(1),
                 &mut || mmul(),
             ],
         );
         let (g, g1, t, t1, mm) = (r[0], r[1], r[2], r[3], r[4]);
         println!(
-            "{name:42} {g:9.1} {g1:9.1} {t:9.1} {t1:9.1} {mm:9.1} {:6.0}%",
+            "{:42} {g:9.1} {g1:9.1} {t:9.1} {t1:9.1} {mm:9.1} {:6.0}%",
+            case.name,
             100.0 * g / peak
         );
     }
     if criterion_too {
         let mut crit = criterion::Criterion::default().configure_from_args();
         let mut group = crit.benchmark_group("gemm");
-        for &(name, m, n, k, ta, tb) in SHAPES {
-            let a = values(m * k, 1);
-            let b = values(k * n, 2);
-            let mut c = vec![0.0f32; m * n];
-            let (a_rs, a_cs) = if ta { (1, m) } else { (k, 1) };
-            let (b_rs, b_cs) = if tb { (1, k) } else { (n, 1) };
-            group.throughput(criterion::Throughput::Elements((2 * m * n * k) as u64));
-            group.bench_function(name, |bench| {
+        for &shape in SHAPES {
+            let case = Case::new(shape);
+            let mut c = vec![0.0f32; case.m * case.n];
+            group.throughput(criterion::Throughput::Elements(
+                (2 * case.m * case.n * case.k) as u64,
+            ));
+            group.bench_function(case.name, |bench| {
                 bench.iter(|| {
-                    let av = MatRef::new(&a, m, k, a_rs, a_cs);
-                    let bv = MatRef::new(&b, k, n, b_rs, b_cs);
-                    gemm_with(
-                        isa,
-                        MatMut::row_major(&mut c, m, n),
-                        av,
-                        bv,
-                        false,
-                        Parallelism::Pool,
-                    )
+                    let out = MatMut::row_major(&mut c, case.m, case.n);
+                    gemm_with(isa, out, case.a(), case.b(), false, Parallelism::Pool)
                 })
             });
         }
         group.finish();
+    }
+}
+
+/// One product's operands, each stored transposed where the shape says so.
+struct Case {
+    name: &'static str,
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Vec<f32>,
+    b: Vec<f32>,
+    /// A's and B's strides: (row, column).
+    a_strides: (usize, usize),
+    b_strides: (usize, usize),
+}
+
+impl Case {
+    fn new((name, m, n, k, ta, tb): Shape) -> Self {
+        Self {
+            name,
+            m,
+            n,
+            k,
+            a: values(m * k, 1),
+            b: values(k * n, 2),
+            a_strides: if ta { (1, m) } else { (k, 1) },
+            b_strides: if tb { (1, k) } else { (n, 1) },
+        }
+    }
+
+    fn a(&self) -> MatRef<'_> {
+        MatRef::new(&self.a, self.m, self.k, self.a_strides.0, self.a_strides.1)
+    }
+
+    fn b(&self) -> MatRef<'_> {
+        MatRef::new(&self.b, self.k, self.n, self.b_strides.0, self.b_strides.1)
+    }
+
+    /// Rows `rows` of `C = A B` by the `gemm` crate on the calling thread.
+    ///
+    /// # Safety
+    /// `c` holds the row-major `m x n` output, whose rows `rows` nobody else touches.
+    unsafe fn gemm_crate(&self, c: *mut f32, rows: std::ops::Range<usize>) {
+        let ((a_rs, a_cs), (b_rs, b_cs)) = (self.a_strides, self.b_strides);
+        // SAFETY: the operands hold their views (checked by `MatRef::new` in `a()`, `b()`).
+        unsafe {
+            gemm::gemm(
+                rows.len(),
+                self.n,
+                self.k,
+                c.add(rows.start * self.n),
+                1,
+                self.n as isize,
+                false,
+                self.a.as_ptr().add(rows.start * a_rs),
+                a_cs as isize,
+                a_rs as isize,
+                self.b.as_ptr(),
+                b_cs as isize,
+                b_rs as isize,
+                0.0f32,
+                1.0f32,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            )
+        }
+    }
+
+    /// `C = A B` by matrixmultiply.
+    ///
+    /// # Safety
+    /// `c` holds the row-major `m x n` output.
+    unsafe fn matrixmultiply(&self, c: *mut f32) {
+        let ((a_rs, a_cs), (b_rs, b_cs)) = (self.a_strides, self.b_strides);
+        // SAFETY: as in `gemm_crate`.
+        unsafe {
+            matrixmultiply::sgemm(
+                self.m,
+                self.k,
+                self.n,
+                1.0,
+                self.a.as_ptr(),
+                a_rs as isize,
+                a_cs as isize,
+                self.b.as_ptr(),
+                b_rs as isize,
+                b_cs as isize,
+                0.0,
+                c,
+                self.n as isize,
+                1,
+            )
+        }
     }
 }
 

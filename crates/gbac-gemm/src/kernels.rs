@@ -1,5 +1,5 @@
-//! The micro-kernels: one `MR x NR` tile of `C` from a packed `A` panel (`kc x MR`) and a
-//! packed `B` panel (`kc x NR`). Every kernel computes each element as
+//! The micro-kernels: one `MR x NR` tile of `C` from an `A` panel (`MR x kc`) and a `B`
+//! panel (`kc x NR`), packed or read in place. Every kernel computes each element as
 //! `fma(a[kc-1], b[kc-1], ... fma(a[1], b[1], a[0] * b[0]))` and then writes it, or adds it to
 //! `C`, so they all give the same bits.
 
@@ -75,44 +75,50 @@ impl Isa {
     }
 }
 
-/// One tile: `C[..rows, ..cols] (+)= A_panel B_panel`, `load` adding to `C`. Element
-/// `(r, p)` of the `A` panel is at `a + r * a_lane + p * a_depth`, element `(p, q)` of the `B`
-/// panel at `b + p * b_depth + q` (a packed panel has `a_lane` 1, `a_depth` MR, `b_depth`
-/// NR).
-///
-/// The kernel of `rows` rows runs (an edge tile is no padded full one), so the `A` panel
-/// needs only those rows.
+/// Where a panel's elements lie: element `(r, p)` (row or column `r`, depth `p`) at
+/// `ptr + r * lane + p * depth`. A packed `A` panel has `lane` 1 and `depth` MR, a packed `B`
+/// panel `lane` 1 and `depth` NR; a panel read in place has its operand's strides. `B`'s
+/// columns are always contiguous (`lane` 1), as the kernels load them as vectors.
+#[derive(Clone, Copy)]
+pub(crate) struct Panel {
+    pub ptr: *const f32,
+    pub lane: isize,
+    pub depth: isize,
+}
+
+/// One micro-kernel call: `C[..rows, ..cols] (+)= A_panel B_panel` over `kc` depths, `load`
+/// adding to `C`. The kernel of `rows` rows runs (an edge tile is no padded full one), so the
+/// `A` panel needs only those rows.
+#[derive(Clone, Copy)]
+pub(crate) struct Tile {
+    pub kc: usize,
+    pub a: Panel,
+    pub b: Panel,
+    /// `C`'s first element; rows `ldc` apart.
+    pub c: *mut f32,
+    pub ldc: usize,
+    pub rows: usize,
+    pub cols: usize,
+    pub load: bool,
+}
+
+/// Runs one tile on `isa`'s kernel.
 ///
 /// # Safety
-/// The panels hold `rows` rows of `A` and `NR` columns of `B` for `kc` depths at those
-/// offsets, `c`
-/// points to a row-major block of at least `rows x cols` elements `ldc` apart that nobody
-/// else touches, `rows <= MR`, `cols <= NR`, and the CPU has `isa`.
-#[allow(clippy::too_many_arguments)]
-pub(crate) unsafe fn tile(
-    isa: Isa,
-    kc: usize,
-    a: *const f32,
-    a_lane: isize,
-    a_depth: isize,
-    b: *const f32,
-    b_depth: isize,
-    c: *mut f32,
-    ldc: usize,
-    rows: usize,
-    cols: usize,
-    load: bool,
-) {
-    debug_assert!(rows <= isa.tile().0 && cols <= isa.tile().1);
-    /// The kernel of `rows` rows.
+/// The panels hold `t.rows` rows of `A` and `NR` columns of `B` (the ISA's tile) for `t.kc`
+/// depths at their offsets, `t.c` points to a row-major block of at least `rows x cols`
+/// elements `ldc` apart that nobody else touches, `rows <= MR`, `cols <= NR`, and the CPU has
+/// `isa`.
+pub(crate) unsafe fn tile(isa: Isa, t: &Tile) {
+    debug_assert!(t.rows <= isa.tile().0 && t.cols <= isa.tile().1 && t.b.lane == 1);
+    /// The kernel of `t.rows` rows.
+    #[cfg(target_arch = "x86_64")]
     macro_rules! by_rows {
         ($kernel:ident, $($mr:literal)+) => {
-            match rows {
+            match t.rows {
                 // SAFETY: the caller guarantees the pointers' extents and the CPU's features.
-                $($mr => unsafe {
-                    x86::$kernel::<$mr>(kc, a, a_lane, a_depth, b, b_depth, c, ldc, rows, cols, load)
-                },)+
-                _ => unreachable!("gbac-gemm: a tile of {rows} rows"),
+                $($mr => unsafe { x86::$kernel::<$mr>(t) },)+
+                rows => unreachable!("gbac-gemm: a tile of {rows} rows"),
             }
         };
     }
@@ -122,7 +128,24 @@ pub(crate) unsafe fn tile(
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 => by_rows!(avx2, 1 2 3 4 5 6),
         // SAFETY: as above.
-        _ => unsafe { portable(kc, a, a_lane, a_depth, b, b_depth, c, ldc, rows, cols, load) },
+        _ => unsafe { portable(t) },
+    }
+}
+
+/// Writes (or, with `t.load`, adds) the first `t.rows x t.cols` of `acc` to `C`.
+///
+/// # Safety
+/// As [`tile`]'s for `t.c`.
+#[inline(always)]
+unsafe fn write_back<const NR: usize>(acc: &[[f32; NR]], t: &Tile) {
+    for (r, row) in acc.iter().enumerate().take(t.rows) {
+        for (q, &v) in row.iter().enumerate().take(t.cols) {
+            // SAFETY: (r, q) is inside the caller's block.
+            unsafe {
+                let p = t.c.add(r * t.ldc + q);
+                *p = if t.load { *p + v } else { v };
+            }
+        }
     }
 }
 
@@ -130,46 +153,27 @@ pub(crate) unsafe fn tile(
 ///
 /// # Safety
 /// As [`tile`]'s.
-#[allow(clippy::too_many_arguments)]
-unsafe fn portable(
-    kc: usize,
-    a: *const f32,
-    a_lane: isize,
-    a_depth: isize,
-    b: *const f32,
-    b_depth: isize,
-    c: *mut f32,
-    ldc: usize,
-    rows: usize,
-    cols: usize,
-    load: bool,
-) {
+unsafe fn portable(t: &Tile) {
     const MR: usize = 4;
     const NR: usize = 8;
     let mut acc = [[0.0f32; NR]; MR];
-    for p in 0..kc as isize {
-        for (r, row) in acc.iter_mut().enumerate() {
+    for p in 0..t.kc as isize {
+        for (r, row) in acc.iter_mut().enumerate().take(t.rows) {
             // SAFETY: inside the panels (the caller's guarantee).
-            let av = unsafe { *a.offset(r as isize * a_lane + p * a_depth) };
+            let av = unsafe { *t.a.ptr.offset(r as isize * t.a.lane + p * t.a.depth) };
             for (q, x) in row.iter_mut().enumerate() {
-                let bv = unsafe { *b.offset(p * b_depth + q as isize) };
+                let bv = unsafe { *t.b.ptr.offset(p * t.b.depth + q as isize) };
                 *x = av.mul_add(bv, *x);
             }
         }
     }
-    for (r, row) in acc.iter().enumerate().take(rows) {
-        for (q, &v) in row.iter().enumerate().take(cols) {
-            // SAFETY: (r, q) is inside the caller's block.
-            unsafe {
-                let p = c.add(r * ldc + q);
-                *p = if load { *p + v } else { v };
-            }
-        }
-    }
+    // SAFETY: as the caller guarantees.
+    unsafe { write_back(&acc, t) };
 }
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
+    use super::Tile;
     use std::arch::x86_64::*;
 
     /// A register-blocked kernel of `MR` rows (a const parameter: edge tiles run the kernel
@@ -179,22 +183,11 @@ mod x86 {
         ($name:ident, $feature:literal, $nv:literal, $lanes:literal, $vec:ty,
          $zero:path, $load:path, $set1:path, $fma:path, $add:path, $store:path) => {
             /// # Safety
-            /// As `kernels::tile`'s, with this kernel's tile.
+            /// As `kernels::tile`'s, with this kernel's tile and `t.rows == MR`.
             #[target_feature(enable = $feature)]
-            #[allow(clippy::too_many_arguments)]
-            pub(super) unsafe fn $name<const MR: usize>(
-                kc: usize,
-                a: *const f32,
-                a_lane: isize,
-                a_depth: isize,
-                b: *const f32,
-                b_depth: isize,
-                c: *mut f32,
-                ldc: usize,
-                rows: usize,
-                cols: usize,
-                load: bool,
-            ) {
+            pub(super) unsafe fn $name<const MR: usize>(t: &Tile) {
+                let (kc, a_lane, a_depth, b_depth) = (t.kc, t.a.lane, t.a.depth, t.b.depth);
+                let (c, ldc) = (t.c, t.ldc);
                 const NR: usize = $nv * $lanes;
                 /// One depth: `acc += a[.., p] b[p, ..]`, `A`'s rows `a_lane` apart.
                 #[target_feature(enable = $feature)]
@@ -219,7 +212,7 @@ mod x86 {
                     }
                 }
                 let mut acc: [[$vec; $nv]; MR] = [[$zero(); $nv]; MR];
-                let (mut a, mut b) = (a, b);
+                let (mut a, mut b) = (t.a.ptr, t.b.ptr);
                 // SAFETY (both loops): kc depths along both panels, as the caller guarantees.
                 if a_lane == 1 && a_depth == MR as isize && b_depth == NR as isize {
                     // Packed panels: constant offsets, four depths per iteration.
@@ -252,36 +245,28 @@ mod x86 {
                         }
                     }
                 }
-                debug_assert_eq!(rows, MR);
-                if cols == NR {
+                debug_assert_eq!(t.rows, MR);
+                if t.cols == NR {
                     for (r, row) in acc.iter().enumerate() {
                         for (v, x) in row.iter().enumerate() {
                             // SAFETY: a full tile lies in the caller's block.
                             unsafe {
                                 let p = c.add(r * ldc + v * $lanes);
-                                let y = if load { $add($load(p), *x) } else { *x };
+                                let y = if t.load { $add($load(p), *x) } else { *x };
                                 $store(p, y);
                             }
                         }
                     }
                 } else {
                     let mut tmp = [[0.0f32; NR]; MR];
-                    for (t, row) in tmp.iter_mut().zip(&acc) {
+                    for (dst, row) in tmp.iter_mut().zip(&acc) {
                         for (v, x) in row.iter().enumerate() {
                             // SAFETY: inside `tmp`'s row.
-                            unsafe { $store(t.as_mut_ptr().add(v * $lanes), *x) };
+                            unsafe { $store(dst.as_mut_ptr().add(v * $lanes), *x) };
                         }
                     }
-                    for r in 0..rows {
-                        for q in 0..cols {
-                            let v = tmp[r][q];
-                            // SAFETY: (r, q) is inside the caller's block.
-                            unsafe {
-                                let p = c.add(r * ldc + q);
-                                *p = if load { *p + v } else { v };
-                            }
-                        }
-                    }
+                    // SAFETY: as the caller guarantees.
+                    unsafe { super::write_back(&tmp, t) };
                 }
             }
         };

@@ -58,6 +58,7 @@ pub mod pool;
 use std::cell::RefCell;
 
 pub use kernels::Isa;
+use kernels::{Panel, Tile};
 
 /// Depth of one packed slab: the `k` of each micro-kernel call. Fixed for every kernel, so
 /// every kernel sums in the same order (see the crate's docs).
@@ -256,6 +257,10 @@ impl<'a> MatMut<'a> {
 pub enum Parallelism {
     /// On the calling thread alone.
     Sequential,
+    /// In exactly this many parts on the pool, whatever the product's size (at most one per
+    /// row or column of tiles): the result is the same bits for every count, which is what
+    /// the tests check with it.
+    Parts(usize),
     /// On every core, through the persistent [`pool`], when the product is large enough to
     /// pay for the hand-off (at least [`PARALLEL_MACS`] multiply-adds); on the calling thread
     /// otherwise, and when the pool is already busy (a product started from inside another
@@ -309,15 +314,7 @@ pub fn gemm_with(
         "gbac-gemm: this CPU has no {isa:?} (detected: {:?})",
         Isa::detect()
     );
-    let (m, n, k) = (c.rows, c.cols, a.cols);
-    assert!(
-        a.rows == m && b.rows == k && b.cols == n,
-        "gbac-gemm: C ({m}x{n}) = A ({}x{}) x B ({}x{}) does not agree",
-        a.rows,
-        a.cols,
-        b.rows,
-        b.cols
-    );
+    let (m, n, k) = dims(&c, &a, &b);
     if m == 0 || n == 0 {
         return;
     }
@@ -330,24 +327,16 @@ pub fn gemm_with(
         return;
     }
     let parts = match par {
+        Parallelism::Sequential => 1,
         Parallelism::Pool if m * n * k >= PARALLEL_MACS => pool::threads(),
-        _ => 1,
+        Parallelism::Pool => 1,
+        Parallelism::Parts(parts) => parts.max(1),
     };
     in_parts(isa, parts, c, a, b, accumulate);
 }
 
-/// [`gemm_with`] split into `parts` (on the pool), whatever the product's size: for tests
-/// that check every split gives the same bits.
-#[doc(hidden)]
-pub fn gemm_in_parts(
-    isa: Isa,
-    parts: usize,
-    c: MatMut<'_>,
-    a: MatRef<'_>,
-    b: MatRef<'_>,
-    accumulate: bool,
-) {
-    assert!(isa.available(), "gbac-gemm: this CPU has no {isa:?}");
+/// `C (m x n) = A (m x k) B (k x n)`'s sizes, after checking that the shapes agree.
+fn dims(c: &MatMut<'_>, a: &MatRef<'_>, b: &MatRef<'_>) -> (usize, usize, usize) {
     let (m, n, k) = (c.rows, c.cols, a.cols);
     assert!(
         a.rows == m && b.rows == k && b.cols == n,
@@ -357,10 +346,7 @@ pub fn gemm_in_parts(
         b.rows,
         b.cols
     );
-    if m == 0 || n == 0 || k == 0 {
-        return gemm_with(isa, c, a, b, accumulate, Parallelism::Sequential);
-    }
-    in_parts(isa, parts, c, a, b, accumulate);
+    (m, n, k)
 }
 
 fn in_parts(isa: Isa, parts: usize, c: MatMut<'_>, a: MatRef<'_>, b: MatRef<'_>, accumulate: bool) {
@@ -405,15 +391,7 @@ fn in_parts(isa: Isa, parts: usize, c: MatMut<'_>, a: MatRef<'_>, b: MatRef<'_>,
 /// assert_eq!(c, [24.0]);
 /// ```
 pub fn reference(c: MatMut<'_>, a: MatRef<'_>, b: MatRef<'_>, accumulate: bool) {
-    let (m, n, k) = (c.rows, c.cols, a.cols);
-    assert!(
-        a.rows == m && b.rows == k && b.cols == n,
-        "gbac-gemm: C ({m}x{n}) = A ({}x{}) x B ({}x{}) does not agree",
-        a.rows,
-        a.cols,
-        b.rows,
-        b.cols
-    );
+    let (m, n, k) = dims(&c, &a, &b);
     for i in 0..m {
         for j in 0..n {
             let mut s = 0.0f32;
@@ -454,17 +432,6 @@ struct Buffers {
 thread_local! {
     /// Each thread's packing buffers, reused across calls.
     static BUFFERS: RefCell<Buffers> = RefCell::new(Buffers::default());
-}
-
-/// A panel as the kernel reads it: its first element and its strides (in elements) between
-/// rows (or columns, for `B`) and between depths.
-#[derive(Clone, Copy)]
-struct Panel {
-    ptr: *const f32,
-    /// `A`: between the tile's rows. `B`: unused (its columns are contiguous).
-    lane: isize,
-    /// Between consecutive depths `p`.
-    depth: isize,
 }
 
 /// The block `rows x cols` of `C = A B` (or `+=`), BLIS's five loops.
@@ -549,27 +516,23 @@ unsafe fn block(
                                     depth: a.col_stride as isize,
                                 }
                             };
+                            let tile = Tile {
+                                kc,
+                                a: a_panel,
+                                b: b_panel,
+                                // SAFETY: the tile's first element, inside the block.
+                                c: unsafe { out.ptr.add((ic + ir) * out.row_stride + jc + jr) },
+                                ldc: out.row_stride,
+                                rows: nrows,
+                                cols: ncols,
+                                load,
+                            };
                             // SAFETY: each panel holds kc depths of the tile's rows and of a
                             // full tile's columns (packed and zero-padded, or the operand's
-                            // view, in bounds by MatRef's check); the tile (ic + ir.., jc + jr..) of nrows x
-                            // ncols lies in the block, which the caller guarantees is ours.
-                            unsafe {
-                                let c = out.ptr.add((ic + ir) * out.row_stride + jc + jr);
-                                kernels::tile(
-                                    isa,
-                                    kc,
-                                    a_panel.ptr,
-                                    a_panel.lane,
-                                    a_panel.depth,
-                                    b_panel.ptr,
-                                    b_panel.depth,
-                                    c,
-                                    out.row_stride,
-                                    nrows,
-                                    ncols,
-                                    load,
-                                );
-                            }
+                            // view, in bounds by MatRef's check); the tile (ic + ir.., jc +
+                            // jr..) of nrows x ncols lies in the block, which the caller
+                            // guarantees is ours.
+                            unsafe { kernels::tile(isa, &tile) };
                         }
                     }
                     ic += mc;

@@ -21,7 +21,7 @@ impl Buffer {
     }
 
     /// `A[ic..ic + mc, pc..pc + kc]` as panels of `mr` rows: panel `i`, depth `p`, row `r` at
-    /// `(i * kc + p) * mr + r`.
+    /// `(i * kc + p) * mr + r`, zero-padded to whole panels.
     pub fn pack_a(
         &mut self,
         a: MatRef<'_>,
@@ -50,8 +50,14 @@ impl Buffer {
                         panel[p * mr + r] = v;
                     }
                 }
+            } else if rs == 1 {
+                // Columns contiguous: copy the panel's rows at each depth.
+                for p in 0..kc {
+                    let base = ic + r0 + (pc + p) * cs;
+                    panel[p * mr..p * mr + rows].copy_from_slice(&a.data[base..base + rows]);
+                }
             } else {
-                // Columns contiguous (or neither): read each column across the panel's rows.
+                // Neither stride 1: element by element.
                 for p in 0..kc {
                     let base = (ic + r0) * rs + (pc + p) * cs;
                     let dst = &mut panel[p * mr..p * mr + rows];
@@ -65,7 +71,7 @@ impl Buffer {
     }
 
     /// `B[pc..pc + kc, jc..jc + nc]` as panels of `nr` columns: panel `j`, depth `p`,
-    /// column `q` at `(j * kc + p) * nr + q`.
+    /// column `q` at `(j * kc + p) * nr + q`, which is [`pack_a`](Self::pack_a) of `B^T`.
     pub fn pack_b(
         &mut self,
         b: MatRef<'_>,
@@ -75,32 +81,6 @@ impl Buffer {
         nc: usize,
         nr: usize,
     ) -> &[f32] {
-        let panels = nc.div_ceil(nr);
-        let buf = self.take(panels * kc * nr);
-        let (rs, cs) = (b.row_stride, b.col_stride);
-        for j in 0..panels {
-            let panel = &mut buf[j * kc * nr..(j + 1) * kc * nr];
-            let c0 = j * nr;
-            let cols = nr.min(nc - c0);
-            if cols < nr {
-                panel.fill(0.0);
-            }
-            if cs == 1 {
-                // Rows contiguous: copy `cols` floats per depth.
-                for p in 0..kc {
-                    let start = (pc + p) * rs + jc + c0;
-                    panel[p * nr..p * nr + cols].copy_from_slice(&b.data[start..start + cols]);
-                }
-            } else {
-                // Columns contiguous (or neither): read each column along k.
-                for q in 0..cols {
-                    let base = pc * rs + (jc + c0 + q) * cs;
-                    for p in 0..kc {
-                        panel[p * nr + q] = b.data[base + p * rs];
-                    }
-                }
-            }
-        }
-        buf
+        self.pack_a(b.t(), jc, nc, pc, kc, nr)
     }
 }

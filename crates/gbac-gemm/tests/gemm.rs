@@ -1,9 +1,7 @@
 //! gbac-gemm against the plain triple loop on every shape class gbac uses, and its kernels,
 //! thread counts and splits against each other, bit for bit.
 
-use gbac_gemm::{
-    Isa, KC, MatMut, MatRef, Parallelism, gemm, gemm_in_parts, gemm_with, pool, reference,
-};
+use gbac_gemm::{Isa, KC, MatMut, MatRef, Parallelism, gemm, gemm_with, pool, reference};
 use proptest::prelude::*;
 
 /// Deterministic values in [-1, 1) with a few exact zeros and larger magnitudes mixed in.
@@ -83,13 +81,13 @@ fn check(m: usize, n: usize, k: usize, ta: bool, tb: bool, accumulate: bool, ldc
         }
         for parts in 1..=5 {
             let mut c = c0.clone();
-            gemm_in_parts(
+            gemm_with(
                 isa,
-                parts,
                 MatMut::new(&mut c, m, n, ldc),
                 a.view(),
                 b.view(),
                 accumulate,
+                Parallelism::Parts(parts),
             );
             runs.push((format!("{isa:?} in {parts} parts"), c));
         }
