@@ -20,6 +20,7 @@ clipping (CarRacing) and max-and-skip. Everything above it runs in Rust.
 import difflib
 import json
 import os
+import signal
 import struct
 import sys
 import time
@@ -519,6 +520,11 @@ def serve(fd_in, fd_out):
 
 
 def main_serve():
+    # SIGINT is the trainer's to handle: it stops after its update and still needs this
+    # worker to save the games. The worker runs in a process group of its own (a terminal's
+    # Ctrl-C does not reach it); this covers a SIGINT sent to it by other means. It ends
+    # when its stdin closes (the trainer closed it or is gone) or on SIGTERM.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     # The protocol owns the original stdin/stdout; anything a library prints goes to stderr.
     fd_in = os.dup(0)
     fd_out = os.dup(1)

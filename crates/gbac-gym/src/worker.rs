@@ -103,6 +103,12 @@ enum ReadFail {
 
 impl Worker {
     /// Starts `python` on the worker script (without waiting for it: see [`Worker::hello`]).
+    ///
+    /// The worker runs in a process group of its own: a terminal's Ctrl-C (SIGINT to the
+    /// whole foreground group), `timeout -s INT` and `kill -INT -<pgid>` reach the trainer
+    /// alone, which stops after its update, saves the games through the still-running
+    /// workers, and then closes them. A worker whose trainer is gone reads the end of its
+    /// stdin and exits.
     pub fn spawn(
         python: &Python,
         label: String,
@@ -110,7 +116,10 @@ impl Worker {
         timeout: Duration,
     ) -> Result<Self, EnvError> {
         let script = Python::worker_script()?;
-        let mut child = Command::new(python.executable())
+        let mut command = Command::new(python.executable());
+        #[cfg(unix)]
+        std::os::unix::process::CommandExt::process_group(&mut command, 0);
+        let mut child = command
             .arg(&script)
             .env("PYGAME_HIDE_SUPPORT_PROMPT", "1")
             .env("SDL_VIDEODRIVER", "dummy")

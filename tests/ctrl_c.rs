@@ -1,0 +1,325 @@
+//! A terminal's Ctrl-C on a Pong run: the terminal sends SIGINT to the whole foreground
+//! process group, the Python workers included. The trainer must be the only one to take
+//! it: it stops after its update, saves the games through its workers and the checkpoint,
+//! exits 130, and nothing prints a Python traceback; the resume equals an uninterrupted run.
+//!
+//! The trainer runs in a child process (this test binary again, running only
+//! [`child_pong_trainer`]) that leads a process group of its own, started through Python
+//! with SIGINT at its default disposition: a test started with `&` from a non-interactive
+//! shell inherits SIGINT ignored, and workers that ignore it would hide the bug.
+//! Needs gbac's Python (skipped without it, failed with `GBAC_REQUIRE_PYTHON=1`, as CI
+//! sets it).
+#![cfg(all(feature = "runner", unix))]
+
+use std::os::unix::process::CommandExt as _;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use clap::Parser;
+use gbac::experiment::cli::{self, Cli};
+use gbac::experiment::{Experiment, Game, ModelTask, stopped_by_signal};
+use gbac::gym::{Backend, Python};
+use gbac::networks::Agent;
+use gbac::ppo::Checkpoint;
+use gbac::ppo::load_model_bytes;
+
+/// The environment variable that turns [`child_pong_trainer`] into a Pong trainer: the
+/// command line's arguments, one per line.
+const ARGS: &str = "GBAC_TEST_CTRL_C_ARGS";
+
+/// Whether gbac's Python with `backend` is there; `GBAC_REQUIRE_PYTHON=1` makes its absence
+/// a failure.
+fn python(backend: Backend) -> Option<Python> {
+    if let Some(python) = Python::find(backend) {
+        return Some(python);
+    }
+    let why = format!(
+        "no Python with {backend:?} (cargo run --release -p gbac-gym --example gym_setup -- --envpool)"
+    );
+    if std::env::var_os("GBAC_REQUIRE_PYTHON").is_some_and(|v| v != "0") {
+        panic!("{why} (GBAC_REQUIRE_PYTHON is set)");
+    }
+    eprintln!("skipped: {why}");
+    None
+}
+
+/// Whether this process ignores SIGINT (`SigIgn` in `/proc/self/status`).
+fn ignores_sigint() -> Option<bool> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let mask = status.lines().find_map(|l| l.strip_prefix("SigIgn:"))?;
+    let mask = u64::from_str_radix(mask.trim(), 16).ok()?;
+    Some(mask & (1 << (signal_hook::consts::SIGINT - 1)) != 0)
+}
+
+/// Not a test of its own: the child process the tests below start. With
+/// `GBAC_TEST_CTRL_C_ARGS` it runs the pong example's command line and exits as the example
+/// does (130 after a SIGINT); without it, it returns.
+#[test]
+fn child_pong_trainer() {
+    let Some(args) = std::env::var_os(ARGS) else {
+        return;
+    };
+    if let Some(ignored) = ignores_sigint() {
+        assert!(
+            !ignored,
+            "the trainer must start with SIGINT at its default disposition"
+        );
+    }
+    let args = args.to_string_lossy().into_owned();
+    let cli = Cli::try_parse_from(std::iter::once("pong").chain(args.lines())).unwrap();
+    let code = match cli::run(Game::Pong, cli) {
+        Ok(()) => stopped_by_signal().map_or(0, |sig| 128 + sig),
+        Err(e) => {
+            eprintln!("error: {e}");
+            1
+        }
+    };
+    std::process::exit(code);
+}
+
+fn pong_args(run_dir: &Path, backend: &str) -> Vec<String> {
+    [
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+        "--env-backend",
+        backend,
+        "--num-envs",
+        "2",
+        "--num-steps",
+        "32",
+        "--num-minibatches",
+        "2",
+        "--total-steps",
+        // 16 updates: far more than run before the signal lands.
+        "1024",
+        "--eval-episodes",
+        "1",
+        "--no-tensorboard",
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+/// Every float parameter of a checkpoint's model bytes, in visiting order.
+fn weights(exp: &Experiment, bytes: Vec<u8>) -> Vec<f32> {
+    struct Flatten(Vec<u8>);
+    impl ModelTask for Flatten {
+        type Output = Vec<f32>;
+        fn run<A: Agent + Clone + Send + 'static>(
+            self,
+            model: A,
+            _: &Experiment,
+        ) -> gbac::experiment::Result<Vec<f32>> {
+            struct All(Vec<f32>);
+            impl burn::module::ModuleVisitor for All {
+                fn visit_float<const D: usize>(
+                    &mut self,
+                    param: &burn::module::Param<burn::tensor::Tensor<D>>,
+                ) {
+                    self.0
+                        .extend(param.val().into_data().try_into_vec::<f32>().unwrap());
+                }
+            }
+            let model = load_model_bytes(model, self.0)?;
+            let mut all = All(Vec::new());
+            model.visit(&mut all);
+            Ok(all.0)
+        }
+    }
+    exp.with_model(Flatten(bytes)).unwrap()
+}
+
+fn lines(path: &Path) -> usize {
+    std::fs::read_to_string(path).map_or(0, |s| s.lines().count())
+}
+
+/// Starts the trainer with `args` in a process group of its own (through `python`, which
+/// resets SIGINT to its default), waits for its second logged update, sends SIGINT to the
+/// whole group as a terminal's Ctrl-C does (`presses` times, 50 ms apart), and returns its
+/// exit code and its stdout and stderr.
+fn ctrl_c_after_two_updates(
+    python: &Python,
+    run_dir: &Path,
+    args: &[String],
+    presses: usize,
+) -> (i32, String) {
+    let reset_sigint = "import os, signal, sys\n\
+                        signal.signal(signal.SIGINT, signal.SIG_DFL)\n\
+                        os.execv(sys.argv[1], sys.argv[1:])";
+    let mut child = Command::new(python.executable())
+        .arg("-c")
+        .arg(reset_sigint)
+        .arg(std::env::current_exe().unwrap())
+        .args(["--exact", "child_pong_trainer", "--nocapture"])
+        .args(["--test-threads", "1"])
+        .env(ARGS, args.join("\n"))
+        .process_group(0)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pgid = child.id();
+    let metrics = run_dir.join("metrics.jsonl");
+    let start = Instant::now();
+    while lines(&metrics) < 2 {
+        if let Some(status) = child.try_wait().unwrap() {
+            let out = child.wait_with_output().unwrap();
+            panic!(
+                "the trainer ended before its second update ({status}):\n{}\n{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(300),
+            "the run did not start"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for press in 0..presses {
+        if press > 0 {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let kill = Command::new("kill")
+            .args(["-INT", "--", &format!("-{pgid}")])
+            .status()
+            .unwrap();
+        assert!(kill.success(), "kill -INT -{pgid} failed");
+    }
+    let out = child.wait_with_output().unwrap();
+    let text = format!(
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.code().unwrap_or(-1), text)
+}
+
+/// What every backend's Ctrl-C leaves: exit 130, the trainer's own lines and no Python
+/// traceback, a checkpoint of every logged update. Returns the checkpoint.
+fn check_clean_stop(run_dir: &Path, code: i32, text: &str) -> Checkpoint {
+    assert_eq!(code, 130, "{text}");
+    assert!(text.contains("SIGINT (Ctrl-C) received"), "{text}");
+    assert!(text.contains("stopped by SIGINT (Ctrl-C)"), "{text}");
+    for bad in [
+        "Traceback",
+        "KeyboardInterrupt",
+        "died",
+        "warning:",
+        "error:",
+    ] {
+        assert!(!text.contains(bad), "{bad:?} in the output:\n{text}");
+    }
+    let ckpt = Checkpoint::load(&run_dir.join("latest.ckpt")).unwrap();
+    assert_eq!(
+        ckpt.meta.update as usize,
+        lines(&run_dir.join("metrics.jsonl")),
+        "{text}"
+    );
+    assert!(ckpt.meta.update < 16, "the run was not stopped early");
+    ckpt
+}
+
+/// Gymnasium saves its games: the resume continues them and equals a run never stopped,
+/// bit for bit (weights, optimiser, games, episodes).
+#[test]
+fn ctrl_c_on_gymnasium_pong_stops_cleanly_and_resumes_exactly() {
+    let Some(python) = python(Backend::Gymnasium) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let stopped = dir.path().join("stopped");
+    let args = pong_args(&stopped, "gymnasium");
+    let (code, text) = ctrl_c_after_two_updates(&python, &stopped, &args, 1);
+    let ckpt = check_clean_stop(&stopped, code, &text);
+    assert!(
+        !ckpt.env_state.is_empty() && !ckpt.rollout_state.is_empty(),
+        "the games' state was not saved:\n{text}"
+    );
+
+    // Resumed here, and straight through in another directory, both to the plan's end.
+    let options = Cli::try_parse_from(std::iter::once("pong".into()).chain(args))
+        .unwrap()
+        .run
+        .options()
+        .unwrap();
+    let resumed = Experiment::load(&stopped).unwrap();
+    resumed.train_with(&stopped, true, options).unwrap();
+    let straight = dir.path().join("straight");
+    let cli = Cli::try_parse_from(
+        std::iter::once("pong".into()).chain(pong_args(&straight, "gymnasium")),
+    )
+    .unwrap();
+    let exp = cli.run.experiment(Game::Pong).unwrap();
+    assert_eq!(exp, resumed);
+    exp.train_with(&straight, false, options).unwrap();
+
+    let a = Checkpoint::load(&stopped.join("latest.ckpt")).unwrap();
+    let b = Checkpoint::load(&straight.join("latest.ckpt")).unwrap();
+    assert_eq!(a.meta.update, 16);
+    assert_eq!(
+        (a.meta.global_step, a.meta.episodes),
+        (b.meta.global_step, b.meta.episodes)
+    );
+    assert_eq!(a.meta.recent_returns, b.meta.recent_returns);
+    // The weights' values (the files also hold each parameter's random id).
+    let (wa, wb) = (weights(&exp, a.model), weights(&exp, b.model));
+    assert_eq!(wa.len(), wb.len());
+    let differ = wa
+        .iter()
+        .zip(&wb)
+        .filter(|(x, y)| x.to_bits() != y.to_bits())
+        .count();
+    assert_eq!(differ, 0, "{differ} of {} resumed weights differ", wa.len());
+    assert!(a.env_state == b.env_state, "the resumed games differ");
+    assert_eq!(
+        std::fs::read_to_string(stopped.join("episodes.jsonl")).unwrap_or_default(),
+        std::fs::read_to_string(straight.join("episodes.jsonl")).unwrap_or_default()
+    );
+}
+
+/// envpool cannot save its games (their resume restarts them), but a Ctrl-C stops it as
+/// cleanly: exit 130, a checkpoint, no traceback.
+#[test]
+fn ctrl_c_on_envpool_pong_stops_cleanly() {
+    let Some(python) = python(Backend::Envpool) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let stopped = dir.path().join("stopped");
+    let args = pong_args(&stopped, "envpool");
+    let (code, text) = ctrl_c_after_two_updates(&python, &stopped, &args, 1);
+    check_clean_stop(&stopped, code, &text);
+}
+
+/// A second Ctrl-C stops at once, without waiting for the update; the last checkpoint
+/// (here one per update; the one being written when the signal came is never half there)
+/// stays readable, and no worker prints a traceback.
+#[test]
+fn a_second_ctrl_c_stops_at_once_with_the_last_checkpoint() {
+    let Some(python) = python(Backend::Gymnasium) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let stopped = dir.path().join("stopped");
+    let mut args = pong_args(&stopped, "gymnasium");
+    args.extend(["--checkpoint-every".into(), "1".into()]);
+    let (code, text) = ctrl_c_after_two_updates(&python, &stopped, &args, 2);
+    assert_eq!(code, 130, "{text}");
+    assert!(
+        text.contains("SIGINT (Ctrl-C) again: stopping now"),
+        "{text}"
+    );
+    for bad in ["Traceback", "KeyboardInterrupt", "died"] {
+        assert!(!text.contains(bad), "{bad:?} in the output:\n{text}");
+    }
+    let ckpt = Checkpoint::load(&stopped.join("latest.ckpt")).unwrap();
+    let logged = lines(&stopped.join("metrics.jsonl")) as u64;
+    assert!(
+        ckpt.meta.update >= 1 && ckpt.meta.update <= logged,
+        "checkpoint of update {} with {logged} updates logged",
+        ckpt.meta.update
+    );
+}
