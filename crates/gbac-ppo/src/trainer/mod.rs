@@ -86,6 +86,17 @@ pub struct Trainer<A: Agent + Clone, V: VecEnv> {
 /// [`Trainer::with_probe`]).
 pub type Probe<A> = Box<dyn FnMut(&A, &Rollout) -> Vec<(String, f64)>>;
 
+/// Ends the progress bar where the run stopped: full at the end of the plan, at the steps
+/// reached when a stop request or [`Trainer::train_until`] ended training earlier
+/// (`ProgressBar::finish` would draw it full either way).
+fn end_progress_bar(bar: &ProgressBar) {
+    if bar.length().is_some_and(|len| bar.position() >= len) {
+        bar.finish();
+    } else {
+        bar.abandon();
+    }
+}
+
 fn update_rng(seed: u64, update: u64) -> Xoshiro256PlusPlus {
     Xoshiro256PlusPlus::seed_from_u64(
         seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ update.wrapping_add(1),
@@ -391,7 +402,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         }
         self.flush_best()?;
         if let Some(bar) = bar {
-            bar.finish();
+            end_progress_bar(&bar);
         }
         self.elapsed_before += start.elapsed().as_secs_f64();
         Ok(TrainSummary {
@@ -515,5 +526,27 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             }
         }
         Ok(metrics)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_progress_bar_ends_where_the_run_stopped() {
+        let stopped = ProgressBar::hidden();
+        stopped.set_length(15_000_576);
+        stopped.set_position(17_408);
+        end_progress_bar(&stopped);
+        assert!(stopped.is_finished());
+        assert_eq!(stopped.position(), 17_408);
+
+        let done = ProgressBar::hidden();
+        done.set_length(1_024);
+        done.set_position(1_024);
+        end_progress_bar(&done);
+        assert!(done.is_finished());
+        assert_eq!(done.position(), 1_024);
     }
 }
