@@ -480,6 +480,8 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
     let err = run(Game::Catch, eval0).unwrap_err().to_string();
     assert!(err.contains("--eval-episodes is 0"), "{err}");
     assert_eq!(std::fs::read(run_dir.join("results.json")).unwrap(), before);
+    eval_options_choose_the_checkpoint_and_the_output(&run_dir, &dir.path().join("eval"));
+    assert_eq!(std::fs::read(run_dir.join("results.json")).unwrap(), before);
     // A finished run is not overwritten by a new one; the same command continues it (here:
     // nothing left to train); resuming it uses its own settings.
     let exp = Experiment::load(&run_dir).unwrap();
@@ -514,6 +516,103 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
         root.join("report")
             .join("catch-gbac-2px12-s3-heatmap.png")
             .is_file()
+    );
+}
+
+fn catch_eval(args: &[&str]) -> gbac::experiment::Result<()> {
+    let cli = Cli::try_parse_from(["catch", "eval"].iter().chain(args)).unwrap();
+    run(Game::Catch, cli)
+}
+
+fn is_png(path: &Path) -> bool {
+    std::fs::read(path).is_ok_and(|b| b.get(1..4) == Some(b"PNG"))
+}
+
+/// `eval --checkpoint latest|PATH --out DIR --frame T` on a finished Catch run (`run_dir`),
+/// and on a directory without training logs (`scratch` is free to write).
+fn eval_options_choose_the_checkpoint_and_the_output(run_dir: &Path, scratch: &Path) {
+    let rd = run_dir.to_str().unwrap();
+    // The latest checkpoint, into a folder of its own, with one frame drawn.
+    catch_eval(&[
+        "--run-dir",
+        rd,
+        "--checkpoint",
+        "latest",
+        "--eval-episodes",
+        "2",
+        "--frame",
+        "3",
+    ])
+    .unwrap();
+    let out = run_dir.join("eval-latest");
+    let r = Results::load(&out).unwrap();
+    assert_eq!(
+        (r.checkpoint.as_str(), r.test_episodes, r.steps),
+        ("latest.ckpt", 2, 2048)
+    );
+    for file in ["learning_curve.png", "heatmap.png", "frame-3.png"] {
+        assert!(
+            is_png(&out.join(file)),
+            "{file} missing in {}",
+            out.display()
+        );
+    }
+    assert!(out.join("episode.gif").is_file());
+
+    // A directory with the experiment and a checkpoint alone (as a pretrained agent is):
+    // tested, with no learning curve to draw.
+    let bare = scratch.join("bare");
+    std::fs::create_dir_all(&bare).unwrap();
+    for file in ["experiment.json", "best.ckpt"] {
+        std::fs::copy(run_dir.join(file), bare.join(file)).unwrap();
+    }
+    let b = bare.to_str().unwrap();
+    catch_eval(&["--run-dir", b, "--eval-episodes", "2"]).unwrap();
+    let r = Results::load(&bare).unwrap();
+    assert_eq!((r.checkpoint.as_str(), r.test_episodes), ("best.ckpt", 2));
+    assert!(!bare.join("learning_curve.png").exists());
+    assert!(is_png(&bare.join("heatmap.png")));
+
+    // A checkpoint file by its path, results where --out says.
+    let weights = scratch.join("weights.ckpt");
+    std::fs::copy(run_dir.join("best.ckpt"), &weights).unwrap();
+    let elsewhere = scratch.join("elsewhere");
+    catch_eval(&[
+        "--run-dir",
+        rd,
+        "--checkpoint",
+        weights.to_str().unwrap(),
+        "--out",
+        elsewhere.to_str().unwrap(),
+        "--eval-episodes",
+        "2",
+    ])
+    .unwrap();
+    let r = Results::load(&elsewhere).unwrap();
+    assert_eq!(r.checkpoint, weights.display().to_string());
+    assert!(is_png(&elsewhere.join("learning_curve.png")));
+
+    // Clear errors: a missing file, a missing latest, a frame past the episode's end.
+    let err = catch_eval(&["--run-dir", rd, "--checkpoint", "nope.ckpt"])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("--checkpoint nope.ckpt: no such file"),
+        "{err}"
+    );
+    let err = catch_eval(&["--run-dir", b, "--checkpoint", "latest"])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("has no latest.ckpt to test (it has only best.ckpt)"),
+        "{err}"
+    );
+    let err = catch_eval(&["--run-dir", b, "--eval-episodes", "1", "--frame", "100000"])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("--frame 100000: the recorded test episode has"),
+        "{err}"
     );
 }
 

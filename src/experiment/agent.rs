@@ -420,7 +420,10 @@ mod tests {
         for algo in [Algo::Gbac, Algo::Ppo, Algo::PpoLstm, Algo::PpoRandom] {
             let (dir, exp) = trained(algo);
             let mut runner: Vec<Act> = Vec::new();
-            eval::evaluate_watched(&exp, dir.path(), &mut |act| runner.push(act.clone())).unwrap();
+            eval::evaluate_watched(&exp, dir.path(), &Default::default(), &mut |act| {
+                runner.push(act.clone())
+            })
+            .unwrap();
             assert!(runner.len() > 10, "{algo:?}: {} steps", runner.len());
 
             let mut agent = TrainedAgent::open(dir.path()).unwrap();

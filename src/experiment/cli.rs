@@ -8,7 +8,9 @@ use gbac_gym::Backend;
 
 use super::report::write_report;
 use super::sweep::{SweepRun, experiment_file, grid, slurm_script, write_experiment_files};
-use super::{Algo, Experiment, Game, Result, RunOptions, default_run_dir};
+use super::{
+    Algo, EvalOptions, Experiment, Game, Result, RunOptions, TestCheckpoint, default_run_dir,
+};
 use crate::device::DeviceChoice;
 use gbac_ppo::CheckpointEvery;
 
@@ -27,11 +29,25 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Test a trained run's best checkpoint and write results.json and its pictures.
+    /// Test a trained run's best checkpoint (or another) and write results.json and its
+    /// pictures.
     Eval {
         /// The run directory.
         #[arg(long)]
         run_dir: PathBuf,
+        /// Which checkpoint: `best` (the paper's protocol; `latest.ckpt` while there is no
+        /// best), `latest`, or the path of a checkpoint file of this run's model.
+        #[arg(long, default_value = "best")]
+        checkpoint: TestCheckpoint,
+        /// Where results.json and the pictures go (default: the run directory for `best`,
+        /// `<run-dir>/eval-latest` or `<run-dir>/eval-<file stem>` for another, so that the
+        /// run's own results stay the best checkpoint's).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Also write step T of the recorded test episode (from 0) with its patch boxes as
+        /// `frame-T.png`.
+        #[arg(long, value_name = "T")]
+        frame: Option<usize>,
         /// Test episodes (default: the run's own setting, 100).
         #[arg(long)]
         eval_episodes: Option<usize>,
@@ -414,9 +430,21 @@ pub fn run(game: Game, cli: Cli) -> Result<()> {
         None => train_one(game, &cli.run),
         Some(Command::Eval {
             run_dir,
+            checkpoint,
+            out,
+            frame,
             eval_episodes,
             device,
-        }) => eval(&run_dir, eval_episodes, device),
+        }) => eval(
+            &run_dir,
+            &EvalOptions {
+                checkpoint,
+                out,
+                frame,
+            },
+            eval_episodes,
+            device,
+        ),
         Some(Command::Seeds {
             seeds,
             parallel,
@@ -455,7 +483,12 @@ fn train_one(game: Game, args: &RunArgs) -> Result<()> {
 }
 
 /// Test a trained run's best checkpoint again, with other episodes or device if given.
-fn eval(run_dir: &Path, eval_episodes: Option<usize>, device: Option<DeviceChoice>) -> Result<()> {
+fn eval(
+    run_dir: &Path,
+    options: &EvalOptions,
+    eval_episodes: Option<usize>,
+    device: Option<DeviceChoice>,
+) -> Result<()> {
     let mut exp = Experiment::load(run_dir)?;
     if let Some(n) = eval_episodes {
         exp.eval_episodes = n;
@@ -463,7 +496,7 @@ fn eval(run_dir: &Path, eval_episodes: Option<usize>, device: Option<DeviceChoic
     if let Some(d) = device {
         exp.device = d;
     }
-    test(&exp, run_dir)
+    test(&exp, run_dir, options)
 }
 
 /// Train and test `seeds` seeds from the run's own, then report over them.
@@ -587,7 +620,7 @@ fn train_and_test(exp: &Experiment, dir: &Path, resume: bool, options: RunOption
         );
         return Ok(());
     }
-    test(exp, dir)
+    test(exp, dir, &EvalOptions::default())
 }
 
 /// What a message about a stopped run ends with: where its last checkpoint is and the
@@ -610,23 +643,31 @@ pub fn resume_hint(dir: &Path) -> Option<String> {
     ))
 }
 
-fn test(exp: &Experiment, dir: &Path) -> Result<()> {
-    let (_, name) = super::eval::checkpoint_to_test(dir)?;
-    let which = if name == "best.ckpt" {
-        "the best checkpoint (best.ckpt)"
-    } else {
-        "the latest checkpoint (latest.ckpt: no best yet)"
+fn test(exp: &Experiment, dir: &Path, options: &EvalOptions) -> Result<()> {
+    let (_, name) = options.checkpoint.resolve(dir)?;
+    let which = match (&options.checkpoint, name.as_str()) {
+        (TestCheckpoint::Best, "best.ckpt") => "the best checkpoint (best.ckpt)".to_string(),
+        (TestCheckpoint::Best, _) => "the latest checkpoint (latest.ckpt: no best yet)".into(),
+        (TestCheckpoint::Latest, _) => "the latest checkpoint (latest.ckpt)".into(),
+        (TestCheckpoint::File(_), _) => format!("the checkpoint {name}"),
     };
     println!("testing {which} for {} episodes...", exp.eval_episodes);
-    let r = exp.evaluate(dir)?;
+    let out = options.out_dir(dir);
+    let r = exp.evaluate_with(dir, options)?;
     println!(
         "test: {:.2} +- {:.2} over {} episodes (best training average {}); results in {}",
         r.test_mean,
         r.test_std,
         r.test_episodes,
         r.train_max_avg.map_or("-".into(), |v| format!("{v:.2}")),
-        dir.join("results.json").display()
+        out.join("results.json").display()
     );
+    if let Some(t) = options.frame {
+        println!(
+            "frame {t} of the test episode: {}",
+            out.join(format!("frame-{t}.png")).display()
+        );
+    }
     Ok(())
 }
 

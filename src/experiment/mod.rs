@@ -46,6 +46,8 @@ pub mod sweep;
 mod training;
 
 pub use agent::{AgentStep, CheckpointKind, TrainedAgent};
+#[cfg(feature = "runner")]
+pub use eval::{EvalOptions, TestCheckpoint};
 pub use game::{Algo, Game, atari_name};
 pub use results::Results;
 pub use settings::{

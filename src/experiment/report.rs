@@ -359,48 +359,93 @@ pub fn episode_gif(
         width: w,
         ..
     } = recording.frame;
-    let scale = (420 / h).max(1) as i32;
+    let scale = frame_scale(h);
     let stride = recording.len().div_ceil(max_frames.max(1)).max(1);
     let root = BitMapBackend::gif(out, (w as u32 * scale as u32, h as u32 * scale as u32), 60)
         .map_err(|e| pe(out, e))?
         .into_drawing_area();
     for t in (0..recording.len()).step_by(stride) {
-        let frame = recording.frame_at(t);
-        for r in 0..h {
-            for c in 0..w {
-                let v = frame[r * w + c];
-                let (x, y) = (c as i32 * scale, r as i32 * scale);
-                root.draw(&Rectangle::new(
-                    [(x, y), (x + scale, y + scale)],
-                    RGBColor(v, v, v).filled(),
-                ))
-                .map_err(|e| pe(out, e))?;
-            }
-        }
-        if let (Some(retina), Some(location)) = (retina, recording.locations[t]) {
-            for (k, [r0, c0, r1, c1]) in retina.boxes(location).into_iter().enumerate() {
-                let color = BOX_COLORS[k % BOX_COLORS.len()];
-                let (x0, y0) = (c0 as i32 * scale, r0 as i32 * scale);
-                let (x1, y1) = (c1 as i32 * scale - 1, r1 as i32 * scale - 1);
-                root.draw(&Rectangle::new([(x0, y0), (x1, y1)], color.stroke_width(2)))
-                    .map_err(|e| pe(out, e))?;
-            }
-        }
+        draw_step(&root, recording, retina, t, scale, out)?;
         root.present().map_err(|e| pe(out, e))?;
     }
     Ok(())
 }
 
-/// The run's pictures: `learning_curve.png`, and for models with glimpses `heatmap.png`;
-/// `episode.gif` for all.
-pub(super) fn run_images(exp: &Experiment, dir: &Path, recording: &Recording) -> Result<()> {
-    let episodes = read_episodes(dir).unwrap_or_default();
-    learning_curves(
-        &[(exp.run_name(), episodes)],
-        &exp.summary_line(),
-        &dir.join("learning_curve.png"),
-    )?;
-    let retina = exp
+/// How much a frame of height `h` is enlarged in pictures: to about 420 pixels high.
+fn frame_scale(h: usize) -> i32 {
+    (420 / h).max(1) as i32
+}
+
+/// Draws step `t` of `recording` onto `root`, enlarged `scale` times, with its patch boxes.
+fn draw_step(
+    root: &DrawingArea<BitMapBackend<'_>, Shift>,
+    recording: &Recording,
+    retina: Option<&Retina>,
+    t: usize,
+    scale: i32,
+    out: &Path,
+) -> Result<()> {
+    let FrameShape {
+        height: h,
+        width: w,
+        ..
+    } = recording.frame;
+    let frame = recording.frame_at(t);
+    for r in 0..h {
+        for c in 0..w {
+            let v = frame[r * w + c];
+            let (x, y) = (c as i32 * scale, r as i32 * scale);
+            root.draw(&Rectangle::new(
+                [(x, y), (x + scale, y + scale)],
+                RGBColor(v, v, v).filled(),
+            ))
+            .map_err(|e| pe(out, e))?;
+        }
+    }
+    if let (Some(retina), Some(location)) = (retina, recording.locations[t]) {
+        for (k, [r0, c0, r1, c1]) in retina.boxes(location).into_iter().enumerate() {
+            let color = BOX_COLORS[k % BOX_COLORS.len()];
+            let (x0, y0) = (c0 as i32 * scale, r0 as i32 * scale);
+            let (x1, y1) = (c1 as i32 * scale - 1, r1 as i32 * scale - 1);
+            root.draw(&Rectangle::new([(x0, y0), (x1, y1)], color.stroke_width(2)))
+                .map_err(|e| pe(out, e))?;
+        }
+    }
+    Ok(())
+}
+
+/// One step of the recorded test episode as a PNG, with its patch boxes for models with
+/// glimpses (what `eval --frame T` writes).
+///
+/// # Errors
+/// `t` past the recording's end (the message gives its length), drawing or file errors.
+pub fn episode_frame(recording: &Recording, exp: &Experiment, t: usize, out: &Path) -> Result<()> {
+    if t >= recording.len() {
+        return Err(format!(
+            "--frame {t}: the recorded test episode has {} steps (0 to {}); the results and \
+             the other pictures are written",
+            recording.len(),
+            recording.len().saturating_sub(1)
+        )
+        .into());
+    }
+    let retina = test_retina(exp, recording)?;
+    let FrameShape {
+        height: h,
+        width: w,
+        ..
+    } = recording.frame;
+    let scale = frame_scale(h);
+    let root = BitMapBackend::new(out, (w as u32 * scale as u32, h as u32 * scale as u32))
+        .into_drawing_area();
+    draw_step(&root, recording, retina.as_ref(), t, scale, out)?;
+    root.present().map_err(|e| pe(out, e))?;
+    Ok(())
+}
+
+/// The retina of `exp`'s glimpses on the recorded frames (models with glimpses).
+fn test_retina(exp: &Experiment, recording: &Recording) -> Result<Option<Retina>> {
+    Ok(exp
         .algo
         .has_glimpse()
         .then(|| {
@@ -409,7 +454,32 @@ pub(super) fn run_images(exp: &Experiment, dir: &Path, recording: &Recording) ->
                 recording.frame,
             )
         })
-        .transpose()?;
+        .transpose()?)
+}
+
+/// The run's pictures, into `out`: `learning_curve.png` from `dir`'s training episodes
+/// (skipped, with a line that says so, where `dir` has none), and for models with glimpses
+/// `heatmap.png`; `episode.gif` for all.
+pub(super) fn run_images(
+    exp: &Experiment,
+    dir: &Path,
+    out: &Path,
+    recording: &Recording,
+) -> Result<()> {
+    let episodes = read_episodes(dir).unwrap_or_default();
+    if episodes.is_empty() {
+        println!(
+            "no training episodes in {}: learning_curve.png not drawn",
+            RunDir::new(dir).episodes().display()
+        );
+    } else {
+        learning_curves(
+            &[(exp.run_name(), episodes)],
+            &exp.summary_line(),
+            &out.join("learning_curve.png"),
+        )?;
+    }
+    let retina = test_retina(exp, recording)?;
     if let Some(retina) = &retina
         && !recording.is_empty()
     {
@@ -417,11 +487,11 @@ pub(super) fn run_images(exp: &Experiment, dir: &Path, recording: &Recording) ->
             recording,
             retina,
             &format!("glimpse centres, one test episode ({})", exp.run_name()),
-            &dir.join("heatmap.png"),
+            &out.join("heatmap.png"),
         )?;
     }
     if !recording.is_empty() {
-        episode_gif(recording, retina.as_ref(), &dir.join("episode.gif"), 250)?;
+        episode_gif(recording, retina.as_ref(), &out.join("episode.gif"), 250)?;
     }
     Ok(())
 }
