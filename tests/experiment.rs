@@ -498,18 +498,17 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
     assert!(err.contains("holds a run with other settings"), "{err}");
     assert!(err.contains("--glimpse (the run has 12, given 8)"), "{err}");
     let report = std::fs::read_to_string(root.join("report").join("report.md")).unwrap();
-    assert!(report.contains("| gbac | 2p x 12 | 288 |"), "{report}");
     assert!(
-        report.contains("| 3, 4 |"),
+        report.contains("| GBAC (not in the paper) | 2p x 12 | - | - | 2 runs (seeds 3, 4), 2k |"),
         "both seeds in one row: {report}"
     );
     assert!(
-        report.contains("![learning curves](catch-gbac-2px12-curves.png)"),
+        report.contains("![learning curve](catch-gbac-2px12-curve.png)"),
         "{report}"
     );
     assert!(
         root.join("report")
-            .join("catch-gbac-2px12-curves.png")
+            .join("catch-gbac-2px12-curve.png")
             .is_file()
     );
     assert!(

@@ -85,7 +85,8 @@ pub enum Command {
         #[command(flatten)]
         run: RunArgs,
     },
-    /// Write a Markdown report with tables and pictures from run directories.
+    /// Write the paper's tables from run directories: report.md, report.json and a curve
+    /// per row (the paper's figures beside gbac's; unfinished runs marked, never averaged).
     Report {
         /// Run directories, or directories holding them.
         #[arg(required = true)]

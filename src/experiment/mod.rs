@@ -43,6 +43,8 @@ mod settings;
 mod signals;
 #[cfg(feature = "runner")]
 pub mod sweep;
+#[cfg(feature = "runner")]
+mod table;
 mod training;
 
 pub use agent::{AgentStep, CheckpointKind, TrainedAgent};

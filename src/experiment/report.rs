@@ -1,9 +1,7 @@
 //! Pictures and tables of runs: learning curves, glimpse heatmaps, test-episode GIFs with
 //! the patch boxes, and a Markdown report over many run directories.
 
-use std::collections::BTreeMap;
-use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::OnceLock;
 
 use gbac_glimpse::{FrameShape, Retina, RetinaConfig};
@@ -12,7 +10,6 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::colors::colormaps::ViridisRGB;
 
-use super::results::{Results, mean_std};
 use super::{Experiment, Result};
 
 /// What a test episode showed: env 0's frames (its newest gray plane) and where it looked.
@@ -64,7 +61,7 @@ impl Recording {
     }
 }
 
-fn font() -> Result<()> {
+pub(super) fn font() -> Result<()> {
     static FONT: OnceLock<std::result::Result<(), String>> = OnceLock::new();
     FONT.get_or_init(|| {
         plotters::style::register_font(
@@ -78,7 +75,7 @@ fn font() -> Result<()> {
     Ok(())
 }
 
-fn pe(path: &Path, e: impl std::fmt::Debug) -> super::Error {
+pub(super) fn pe(path: &Path, e: impl std::fmt::Debug) -> super::Error {
     format!("cannot draw {}: {e:?}", path.display()).into()
 }
 
@@ -193,7 +190,7 @@ pub fn learning_curves(
     Ok(())
 }
 
-fn format_steps(x: f64) -> String {
+pub(super) fn format_steps(x: f64) -> String {
     if x >= 1e6 {
         format!("{:.1}M", x / 1e6)
     } else if x >= 1e3 {
@@ -496,142 +493,7 @@ pub(super) fn run_images(
     Ok(())
 }
 
-/// A report row's key: game, model, patches, glimpse size.
-type RowKey = (String, String, Option<usize>, Option<usize>);
-
-/// Runs by their row of the report, each with its directory.
-type Groups = BTreeMap<RowKey, Vec<(PathBuf, Results)>>;
-
-/// Writes `report.md` and its images into `out` from the run directories `dirs` (each with
-/// a `results.json`), one table row per (game, model, glimpse) with mean +- std over seeds.
-/// Returns the report's path.
-///
-/// # Errors
-/// No run with results among `dirs`; file or drawing errors.
-pub fn write_report(dirs: &[PathBuf], out: &Path) -> Result<PathBuf> {
-    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
-    let (groups, skipped) = load_groups(dirs);
-    if groups.is_empty() {
-        return Err(format!(
-            "none of the {} directories has results.json: evaluate them first",
-            dirs.len()
-        )
-        .into());
-    }
-    let mut md = String::from("# gbac report\n\n");
-    let mut by_game: BTreeMap<String, Vec<_>> = BTreeMap::new();
-    for (key, runs) in groups {
-        by_game.entry(key.0.clone()).or_default().push((key, runs));
-    }
-    for (game, rows) in by_game {
-        let env_id = &rows[0].1[0].1.env_id;
-        let _ = writeln!(md, "## {game} (`{env_id}`)\n");
-        md += "| model | glimpse | pixels / step | parameters | seeds | max train avg | test avg (mean +- std over seeds) | steps/s |\n";
-        md += "|---|---|---|---|---|---|---|---|\n";
-        let mut images = String::new();
-        for ((_, algo, patches, glimpse), runs) in &rows {
-            let glimpse_name = match (patches, glimpse) {
-                (Some(p), Some(g)) => format!("{p}p x {g}"),
-                _ => "full frame".into(),
-            };
-            md += &table_row(algo, &glimpse_name, runs);
-            images += &row_pictures(&game, algo, &glimpse_name, runs, out)?;
-        }
-        md += "\n";
-        md += &images;
-    }
-    if !skipped.is_empty() {
-        md += "## Skipped\n\n";
-        md += &skipped.join("\n");
-        md += "\n";
-    }
-    let path = out.join("report.md");
-    std::fs::write(&path, md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-    Ok(path)
-}
-
-/// Runs with results, grouped by game, model and glimpse; and a line for each directory
-/// without readable results.
-fn load_groups(dirs: &[PathBuf]) -> (Groups, Vec<String>) {
-    let mut groups = Groups::new();
-    let mut skipped = Vec::new();
-    for dir in dirs {
-        match Results::load(dir) {
-            Ok(r) => groups
-                .entry((r.game.clone(), r.algo.clone(), r.patches, r.glimpse))
-                .or_default()
-                .push((dir.clone(), r)),
-            Err(e) => skipped.push(format!("- `{}`: {e}", dir.display())),
-        }
-    }
-    (groups, skipped)
-}
-
-/// One model's row of the game's table: its seeds' test and training averages.
-fn table_row(algo: &str, glimpse_name: &str, runs: &[(PathBuf, Results)]) -> String {
-    let tests: Vec<f64> = runs.iter().map(|(_, r)| r.test_mean).collect();
-    let trains: Vec<f64> = runs.iter().filter_map(|(_, r)| r.train_max_avg).collect();
-    let (tm, ts) = mean_std(&tests);
-    let (rm, rs) = mean_std(&trains);
-    let rate = runs.iter().map(|(_, r)| r.steps_per_s).sum::<f64>() / runs.len() as f64;
-    let r0 = &runs[0].1;
-    format!(
-        "| {algo} | {glimpse_name} | {} | {} | {} | {} | {tm:.2} +- {ts:.2} | {rate:.0} |\n",
-        r0.pixels_per_step,
-        r0.parameters,
-        runs.iter()
-            .map(|(_, r)| r.seed.to_string())
-            .collect::<Vec<_>>()
-            .join(", "),
-        if trains.is_empty() {
-            "-".into()
-        } else {
-            format!("{rm:.2} +- {rs:.2}")
-        },
-    )
-}
-
-/// One model's pictures: its seeds' learning curves, drawn into `out`, and the first
-/// seed's heatmap and test-episode GIF, copied there; returns their markdown.
-fn row_pictures(
-    game: &str,
-    algo: &str,
-    glimpse_name: &str,
-    runs: &[(PathBuf, Results)],
-    out: &Path,
-) -> Result<String> {
-    let mut images = String::new();
-    let slug = format!("{game}-{algo}-{}", glimpse_name.replace(' ', ""));
-    let curves: Vec<(String, Vec<EpisodeRecord>)> = runs
-        .iter()
-        .map(|(d, r)| {
-            (
-                format!("seed {}", r.seed),
-                read_episodes(d).unwrap_or_default(),
-            )
-        })
-        .collect();
-    let curve = format!("{slug}-curves.png");
-    learning_curves(
-        &curves,
-        &format!("{game}: {algo}, {glimpse_name}"),
-        &out.join(&curve),
-    )?;
-    let _ = writeln!(
-        images,
-        "### {algo}, {glimpse_name}\n\n![learning curves]({curve})\n"
-    );
-    let (dir, r) = &runs[0];
-    for (file, what) in [
-        ("heatmap.png", "glimpse heatmap"),
-        ("episode.gif", "test episode"),
-    ] {
-        let src = dir.join(file);
-        if src.is_file() {
-            let name = format!("{slug}-s{}-{file}", r.seed);
-            std::fs::copy(&src, out.join(&name)).map_err(|e| format!("{}: {e}", src.display()))?;
-            let _ = writeln!(images, "![{what}, seed {}]({name})\n", r.seed);
-        }
-    }
-    Ok(images)
-}
+pub use super::table::{
+    GameTable, OverRuns, PaperGame, PaperRow, Report, RunRow, TableRow, build_report, paper_tables,
+    write_report,
+};
