@@ -550,20 +550,30 @@ def _opencv_gray(frame, layout):
 
 
 class ReferenceAtari:
-    """Episodic life, fire reset, reward clipping and grayscale around a Game, in Python."""
+    """Episodic life, fire reset, reward clipping and grayscale around a Game, in Python.
+
+    `step` returns the episode records of every game that ended since the last step: the
+    step's own, and one that ended during the reset after it (a no-op after a lost life, or
+    FIRE, can end the game)."""
 
     def __init__(self, game):
         self.game = game
         self.lives = 0
         self.real_done = True
         self.fire = len(game.meanings) >= 3 and game.meanings[1] == "FIRE"
+        self.episodes = []
+
+    def _record(self, episode):
+        if episode is not None:
+            self.episodes.append(episode)
 
     def _life_reset(self, seed):
         if self.real_done or seed is not None:
             self.real_done = False
             frame, lives = self.game.reset(seed)
         else:
-            frame, _, terminated, truncated, lives, _ = self.game.step(0)
+            frame, _, terminated, truncated, lives, episode = self.game.step(0)
+            self._record(episode)
             if terminated or truncated:
                 frame, lives = self.game.reset(None)
         self.lives = lives
@@ -581,6 +591,7 @@ class ReferenceAtari:
 
     def _step(self, action):
         frame, reward, terminated, truncated, lives, episode = self.game.step(action)
+        self._record(episode)
         self.real_done = terminated or truncated
         if 0 < lives < self.lives:
             terminated = True
@@ -588,12 +599,13 @@ class ReferenceAtari:
         return frame, reward, terminated or truncated, episode
 
     def step(self, action):
-        frame, reward, done, episode = self._step(action)
+        frame, reward, done, _ = self._step(action)
         if done:
             frame = self.reset()
         else:
             frame = _opencv_gray(frame, self.game.layout)
-        return frame, float(np.sign(reward)), done, episode
+        episodes, self.episodes = self.episodes, []
+        return frame, float(np.sign(reward)), done, episodes
 
 
 def main_bench(args):

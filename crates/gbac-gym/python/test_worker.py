@@ -50,6 +50,67 @@ class MaxAndSkipTest(unittest.TestCase):
         self.assertEqual((game.t, reward, frame[0, 0, 0]), (1, 1.0, 199))
 
 
+class FakeAtari:
+    """A raw game for ReferenceAtari: 2x2 RGB frames; step t (from 1 after a reset) loses a
+    life from step `life_lost` on and ends the game at step `game_over`, whose episode
+    record is (t, t)."""
+
+    layout = "hwc"
+
+    def __init__(self, life_lost, game_over, fire):
+        self.meanings = ["NOOP", "FIRE", "RIGHT", "LEFT"] if fire else ["NOOP", "RIGHT", "LEFT"]
+        self.life_lost, self.game_over = life_lost, game_over
+        self.t = 0
+        self.resets = 0
+
+    def reset(self, seed):
+        self.t = 0
+        self.resets += 1
+        return np.zeros((2, 2, 3), np.uint8), 3
+
+    def step(self, action):
+        self.t += 1
+        lives = 2 if self.t >= self.life_lost else 3
+        over = self.t == self.game_over
+        episode = (float(self.t), self.t) if over else None
+        return np.full((2, 2, 3), self.t, np.uint8), 1.0, over, False, lives, episode
+
+
+class ReferenceAtariTest(unittest.TestCase):
+    def test_a_game_ending_in_the_reset_no_op_is_recorded(self):
+        game = FakeAtari(life_lost=3, game_over=4, fire=False)
+        env = w.ReferenceAtari(game)
+        env.reset(1)
+        self.assertEqual(env.step(0)[3], [])
+        self.assertEqual(env.step(0)[3], [])
+        # Step 3 loses a life; the reset's no-op (step 4) ends the game.
+        _, _, done, episodes = env.step(0)
+        self.assertTrue(done)
+        self.assertEqual(episodes, [(4.0, 4)])
+        self.assertEqual(game.resets, 2, "the game restarted after it ended")
+        self.assertEqual(env.step(0)[3], [], "recorded once")
+
+    def test_a_game_ending_in_the_reset_fire_is_recorded(self):
+        game = FakeAtari(life_lost=3, game_over=5, fire=True)
+        env = w.ReferenceAtari(game)
+        env.reset(1)  # FIRE (step 1), then action 2 (step 2)
+        # Step 3 loses a life; the reset's no-op is step 4, its FIRE step 5 ends the game.
+        _, _, done, episodes = env.step(3)
+        self.assertTrue(done)
+        self.assertEqual(episodes, [(5.0, 5)])
+        self.assertEqual(game.resets, 2)
+
+    def test_an_episode_ending_in_a_step_is_recorded_once(self):
+        game = FakeAtari(life_lost=100, game_over=3, fire=False)
+        env = w.ReferenceAtari(game)
+        env.reset(1)
+        env.step(0)
+        env.step(0)
+        _, _, done, episodes = env.step(0)
+        self.assertTrue(done)
+        self.assertEqual(episodes, [(3.0, 3)])
+
+
 class HelpersTest(unittest.TestCase):
     def test_clip_action_maps_nan_to_zero_then_clips(self):
         low, high = np.array([-1, 0, 0], np.float32), np.ones(3, np.float32)
