@@ -570,12 +570,12 @@ impl<E: Env> VecEnv for ThreadedVecEnv<E> {
             .iter()
             .map(Env::save_state)
             .collect::<Option<Vec<_>>>()?;
-        crate::state::encode(&(states, &self.observations))
+        Some(crate::state::encode_batch(&states, &self.observations))
     }
 
     fn load_state(&mut self, state: &[u8]) -> Result<(), EnvError> {
         let (states, observations): (Vec<Vec<u8>>, Vec<u8>) =
-            crate::state::decode(state, "ThreadedVecEnv")?;
+            crate::state::decode_batch(state, "ThreadedVecEnv state")?;
         if states.len() != self.envs.len() || observations.len() != self.observations.len() {
             return Err(EnvError::State(format!(
                 "the saved batch has {} envs and {} frame values, this one {} and {}",
@@ -599,12 +599,12 @@ impl<E: Env> VecEnv for ThreadedVecEnv<E> {
         if all.iter().all(Option::is_none) {
             return None;
         }
-        crate::state::encode(&all)
+        Some(crate::state::encode_statistics(&all))
     }
 
     fn load_statistics(&mut self, statistics: &[u8]) -> Result<(), EnvError> {
         let all: Vec<Option<Vec<u8>>> =
-            crate::state::decode(statistics, "ThreadedVecEnv statistics")?;
+            crate::state::decode_statistics(statistics, "ThreadedVecEnv statistics")?;
         if all.len() != self.envs.len() {
             return Err(EnvError::State(format!(
                 "the saved statistics are of {} envs, this batch has {}",

@@ -2,11 +2,12 @@
 //! config, written atomically (temp file, fsync, rename, fsync of the directory), so a crash
 //! at any moment leaves the previous checkpoint whole.
 //!
-//! The file is `GBACCKPT`, a format version, then six parts (metadata, model, main optimiser,
-//! location optimiser, env state, rollout state), each as its length (u64, little endian),
-//! its bytes and their CRC-32 (u32). Loading verifies every part's checksum and refuses a
-//! damaged file with an error naming the file and the part. Version 2 files (no checksums)
-//! still load, unverified.
+//! The file is `GBACCKPT`, a format version, then seven parts (metadata as JSON, model, main
+//! optimiser, location optimiser, env state, rollout state, env wrapper statistics), each as
+//! its length (u64, little endian), its bytes and their CRC-32 (u32). Loading verifies every
+//! part's checksum and refuses a damaged file with an error naming the file and the part.
+//! Version 3 files (six parts, the statistics inside the metadata's JSON) and version 2 files
+//! (no checksums) still load.
 
 use std::fs::{self, File};
 use std::io::{Read, Write};
@@ -20,10 +21,12 @@ use serde::{Deserialize, Serialize};
 use crate::{PpoError, TrainConfig};
 
 const MAGIC: &[u8; 8] = b"GBACCKPT";
-const VERSION: u32 = 3;
+const VERSION: u32 = 4;
+/// The last version with six parts (the env statistics inside the metadata); still read.
+const VERSION_SIX_PARTS: u32 = 3;
 /// The last version without checksums; still read.
 const VERSION_UNCHECKED: u32 = 2;
-const PARTS: usize = 6;
+const PARTS: usize = 7;
 /// The parts' names, in file order, for error messages.
 const PART_NAMES: [&str; PARTS] = [
     "metadata",
@@ -32,6 +35,7 @@ const PART_NAMES: [&str; PARTS] = [
     "location optimiser state",
     "environment state",
     "rollout state",
+    "environment statistics",
 ];
 
 /// Where a rollout stands between updates: what the next step reads besides the frames.
@@ -68,12 +72,14 @@ pub struct CheckpointMeta {
     #[serde(default)]
     pub obs_norm: Option<gbac_envs::wrappers::RunningMeanStd>,
     /// The environments' wrapper statistics ([`VecEnv::save_statistics`]: e.g. the return
-    /// normaliser's), kept even where the games cannot be saved, so a resume that restarts
-    /// them keeps its reward scale. `None` when no wrapper keeps any (or the checkpoint
-    /// predates this field).
+    /// normaliser's), kept where the games cannot be saved, so a resume that restarts them
+    /// keeps its reward scale; where the games are saved their state holds them, and this is
+    /// `None` (as where no wrapper keeps any, or the checkpoint predates the field). Written
+    /// as a binary part of its own, not in the metadata's JSON (version 3 files kept them
+    /// there, as a JSON array of bytes, and still load).
     ///
     /// [`VecEnv::save_statistics`]: gbac_envs::VecEnv::save_statistics
-    #[serde(default)]
+    #[serde(default, skip_serializing)]
     pub env_statistics: Option<Vec<u8>>,
 }
 
@@ -132,13 +138,15 @@ impl Checkpoint {
             let mut f = File::create(&tmp)?;
             f.write_all(MAGIC)?;
             f.write_all(&VERSION.to_le_bytes())?;
+            let statistics = self.meta.env_statistics.as_deref().unwrap_or_default();
             for part in [
-                &meta,
+                &meta[..],
                 &self.model,
                 &self.optim_main,
                 &self.optim_location,
                 &self.env_state,
                 &self.rollout_state,
+                statistics,
             ] {
                 f.write_all(&(part.len() as u64).to_le_bytes())?;
                 f.write_all(part)?;
@@ -170,17 +178,24 @@ impl Checkpoint {
 
     /// Read a checkpoint written by [`save`](Self::save).
     pub fn load(path: &Path) -> Result<Self, PpoError> {
-        let (mut file, checked) = open_checked(path)?;
+        let (mut file, format) = open_checked(path)?;
         let mut parts = Vec::with_capacity(PARTS);
-        for name in PART_NAMES {
-            parts.push(read_part(&mut file, path, name, checked)?);
+        for name in &PART_NAMES[..format.parts] {
+            parts.push(read_part(&mut file, path, name, format.checked)?);
         }
+        let statistics = match format.parts {
+            PARTS => Some(parts.pop().expect("all parts")),
+            _ => None,
+        };
         let rollout_state = parts.pop().expect("all parts");
         let env_state = parts.pop().expect("all parts");
         let optim_location = parts.pop().expect("all parts");
         let optim_main = parts.pop().expect("all parts");
         let model = parts.pop().expect("all parts");
-        let meta = parse_meta(&parts.pop().expect("all parts"), path)?;
+        let mut meta = parse_meta(&parts.pop().expect("all parts"), path)?;
+        if let Some(statistics) = statistics {
+            meta.env_statistics = (!statistics.is_empty()).then_some(statistics);
+        }
         Ok(Self {
             meta,
             model,
@@ -191,29 +206,49 @@ impl Checkpoint {
         })
     }
 
-    /// Read only the counters and config of a checkpoint (its first part), without the
-    /// weights and optimiser states.
+    /// Read only the counters, config and env statistics of a checkpoint, without the
+    /// weights, optimiser states and env state (skipped over, unread and unverified).
     pub fn load_meta(path: &Path) -> Result<CheckpointMeta, PpoError> {
-        let (mut file, checked) = open_checked(path)?;
-        parse_meta(&read_part(&mut file, path, PART_NAMES[0], checked)?, path)
+        let (mut file, format) = open_checked(path)?;
+        let mut meta = parse_meta(
+            &read_part(&mut file, path, PART_NAMES[0], format.checked)?,
+            path,
+        )?;
+        if format.parts == PARTS {
+            for name in &PART_NAMES[1..PARTS - 1] {
+                skip_part(&mut file, path, name, format.checked)?;
+            }
+            let statistics = read_part(&mut file, path, PART_NAMES[PARTS - 1], format.checked)?;
+            meta.env_statistics = (!statistics.is_empty()).then_some(statistics);
+        }
+        Ok(meta)
     }
 }
 
-/// Opens a checkpoint and checks its magic and version; `true` when its parts carry
-/// checksums.
-fn open_checked(path: &Path) -> Result<(std::io::BufReader<File>, bool), PpoError> {
+/// What a checkpoint's version says of its layout.
+struct Format {
+    /// Its parts carry checksums.
+    checked: bool,
+    /// How many parts it has.
+    parts: usize,
+}
+
+/// Opens a checkpoint and checks its magic and version.
+fn open_checked(path: &Path) -> Result<(std::io::BufReader<File>, Format), PpoError> {
     let mut file = std::io::BufReader::new(File::open(path).map_err(PpoError::io(path))?);
     let mut header = [0u8; 12];
     if file.read_exact(&mut header).is_err() || &header[..8] != MAGIC {
         return Err(err(path, "not a gbac checkpoint (bad magic)"));
     }
     let version = u32::from_le_bytes(header[8..12].try_into().expect("4 bytes"));
+    let format = |checked, parts| Ok((file, Format { checked, parts }));
     match version {
-        VERSION => Ok((file, true)),
-        VERSION_UNCHECKED => Ok((file, false)),
+        VERSION => format(true, PARTS),
+        VERSION_SIX_PARTS => format(true, PARTS - 1),
+        VERSION_UNCHECKED => format(false, PARTS - 1),
         _ => Err(err(
             path,
-            format!("format version {version}, this gbac reads {VERSION_UNCHECKED} and {VERSION}"),
+            format!("format version {version}, this gbac reads {VERSION_UNCHECKED} to {VERSION}"),
         )),
     }
 }
@@ -252,6 +287,23 @@ fn read_part(
         }
     }
     Ok(part)
+}
+
+/// Skips one length-prefixed part (`name` for errors) and its checksum, without reading it.
+fn skip_part(
+    file: &mut std::io::BufReader<File>,
+    path: &Path,
+    name: &str,
+    checked: bool,
+) -> Result<(), PpoError> {
+    use std::io::Seek as _;
+    let truncated = || err(path, format!("truncated in its {name}"));
+    let mut len = [0u8; 8];
+    file.read_exact(&mut len).map_err(|_| truncated())?;
+    let skip = u64::from_le_bytes(len) + if checked { 4 } else { 0 };
+    let skip = i64::try_from(skip).map_err(|_| truncated())?;
+    file.seek_relative(skip).map_err(PpoError::io(path))?;
+    Ok(())
 }
 
 fn parse_meta(bytes: &[u8], path: &Path) -> Result<CheckpointMeta, PpoError> {

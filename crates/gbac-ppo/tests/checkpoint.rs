@@ -1,6 +1,7 @@
 //! The checkpoint file: every part's checksum is verified on load, a damaged byte anywhere
 //! is an error naming the file and the part, counters that disagree are refused, and the
-//! previous format (no checksums) still loads.
+//! previous formats (version 3: six parts, the env statistics in the metadata's JSON;
+//! version 2: no checksums) still load.
 
 use gbac_ppo::{Checkpoint, CheckpointMeta, PpoError, TrainConfig};
 
@@ -39,16 +40,17 @@ fn message(e: PpoError) -> String {
     e.to_string()
 }
 
-/// Offsets of each part's bytes in a version-3 file: `(start, len)`.
+/// Offsets of each part's bytes in a version-4 file: `(start, len)`.
 fn part_spans(bytes: &[u8]) -> Vec<(usize, usize)> {
+    assert_eq!(&bytes[8..12], 4u32.to_le_bytes());
     let mut at = 12;
     let mut spans = Vec::new();
-    for _ in 0..6 {
+    for _ in 0..7 {
         let len = u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap()) as usize;
         spans.push((at + 8, len));
         at += 8 + len + 4;
     }
-    assert_eq!(at, bytes.len(), "six parts and nothing after them");
+    assert_eq!(at, bytes.len(), "seven parts and nothing after them");
     spans
 }
 
@@ -94,6 +96,7 @@ fn a_flipped_byte_in_any_part_is_named_on_load() {
         "location optimiser state",
         "environment state",
         "rollout state",
+        "environment statistics",
     ];
     for ((start, len), name) in part_spans(&good).into_iter().zip(names) {
         for at in [start, start + len / 2, start + len - 1] {
@@ -163,13 +166,38 @@ fn counters_that_disagree_are_refused() {
     assert!(e.contains("3 recent returns but 2 recent lengths"), "{e}");
 }
 
-/// Files of format version 2 (the same parts, without checksums) still load.
+/// The env statistics are a binary part of their own (one byte per byte), not a JSON array
+/// inside the metadata.
 #[test]
-fn version_2_files_still_load() {
+fn env_statistics_are_a_part_of_their_own() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("latest.ckpt");
+    checkpoint().save(&path).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let spans = part_spans(&bytes);
+    let (start, len) = spans[0];
+    let json = std::str::from_utf8(&bytes[start..start + len]).unwrap();
+    assert!(!json.contains("env_statistics"), "{json}");
+    let (start, len) = spans[6];
+    assert_eq!(&bytes[start..start + len], [4, 5, 6]);
+    // None: an empty part.
+    let mut c = checkpoint();
+    c.meta.env_statistics = None;
+    c.save(&path).unwrap();
+    assert_eq!(part_spans(&std::fs::read(&path).unwrap())[6].1, 0);
+    assert_eq!(Checkpoint::load(&path).unwrap().meta.env_statistics, None);
+    assert_eq!(Checkpoint::load_meta(&path).unwrap().env_statistics, None);
+}
+
+/// An older file: six parts after `version`, with (3) or without (2) checksums, the env
+/// statistics inside the metadata's JSON as an array of bytes.
+fn old_file(version: u32) -> Vec<u8> {
     let c = checkpoint();
-    let meta = serde_json::to_vec(&c.meta).unwrap();
+    let mut meta = serde_json::to_value(&c.meta).unwrap();
+    meta["env_statistics"] = serde_json::json!([4, 5, 6]);
+    let meta = serde_json::to_vec(&meta).unwrap();
     let mut bytes = b"GBACCKPT".to_vec();
-    bytes.extend(2u32.to_le_bytes());
+    bytes.extend(version.to_le_bytes());
     for part in [
         &meta,
         &c.model,
@@ -180,17 +208,48 @@ fn version_2_files_still_load() {
     ] {
         bytes.extend((part.len() as u64).to_le_bytes());
         bytes.extend(part.iter());
+        if version >= 3 {
+            bytes.extend(crc32fast::hash(part).to_le_bytes());
+        }
     }
+    bytes
+}
+
+/// Files of format versions 2 and 3 still load, their env statistics with them.
+#[test]
+fn version_2_and_3_files_still_load() {
+    let c = checkpoint();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("old.ckpt");
-    std::fs::write(&path, &bytes).unwrap();
-    let back = Checkpoint::load(&path).unwrap();
-    assert_eq!(back.meta, c.meta);
-    assert_eq!(back.model, c.model);
+    for version in [2, 3] {
+        std::fs::write(&path, old_file(version)).unwrap();
+        let back = Checkpoint::load(&path).unwrap();
+        assert_eq!(back.meta, c.meta, "version {version}");
+        assert_eq!(back.meta.env_statistics, Some(vec![4, 5, 6]));
+        assert_eq!(
+            (back.model, back.env_state, back.rollout_state),
+            (
+                c.model.clone(),
+                c.env_state.clone(),
+                c.rollout_state.clone()
+            )
+        );
+        assert_eq!(Checkpoint::load_meta(&path).unwrap(), c.meta);
+        // Read back, it is written as version 4.
+        back_to_disk(&path);
+    }
+    let mut bytes = old_file(2);
     bytes[8] = 9;
     std::fs::write(&path, &bytes).unwrap();
     let e = message(Checkpoint::load(&path).err().unwrap());
     assert!(e.contains("format version 9"), "{e}");
+}
+
+fn back_to_disk(path: &std::path::Path) {
+    let back = Checkpoint::load(path).unwrap();
+    back.save(path).unwrap();
+    part_spans(&std::fs::read(path).unwrap());
+    assert_eq!(Checkpoint::load(path).unwrap().meta, back.meta);
 }
 
 /// A write that fails part way (here the temp file is a link to `/dev/full`, which refuses

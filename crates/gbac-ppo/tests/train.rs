@@ -485,6 +485,51 @@ fn a_resume_that_restarts_the_games_keeps_the_return_normaliser() {
     assert_eq!(given.lock().unwrap().as_ref(), Some(&saved));
 }
 
+/// The wrappers' statistics are kept once: where the games are saved their state holds
+/// them (the checkpoint's own statistics part stays empty), and they equal what the same run
+/// keeps apart where its games cannot be saved.
+#[test]
+fn a_saved_state_holds_the_wrappers_statistics_once() {
+    use gbac_envs::wrappers::NormalizeReward;
+    let batch = || {
+        let envs = (0..8)
+            .map(|_| {
+                NormalizeReward::new(
+                    EpisodeStatistics::new(Catch::new(small_catch()).unwrap()),
+                    0.99,
+                )
+                .unwrap()
+            })
+            .collect();
+        ThreadedVecEnv::new(envs).unwrap()
+    };
+    let device = Device::flex().autodiff();
+    let checkpoint_of = |envs: Box<dyn VecEnv>| {
+        let dir = tempfile::tempdir().unwrap();
+        let mut trainer = Trainer::new(small_ppo_lstm(&device), envs, config(8 * 32 * 2))
+            .unwrap()
+            .with_progress(ProgressMode::Silent)
+            .with_run_dir(dir.path())
+            .unwrap();
+        trainer.train_until(1).unwrap();
+        drop(trainer);
+        gbac_ppo::Checkpoint::load(&dir.path().join("latest.ckpt")).unwrap()
+    };
+    let saved = checkpoint_of(Box::new(batch()));
+    assert!(!saved.env_state.is_empty());
+    assert_eq!(saved.meta.env_statistics, None, "not twice");
+    let apart = checkpoint_of(Box::new(Forgetful::new(batch())));
+    assert!(apart.env_state.is_empty());
+    let apart = apart
+        .meta
+        .env_statistics
+        .expect("kept apart from the games");
+    let mut restored = batch();
+    restored.load_state(&saved.env_state).unwrap();
+    assert_eq!(restored.save_statistics(), Some(apart.clone()));
+    assert_ne!(batch().save_statistics(), Some(apart), "trained, not fresh");
+}
+
 /// A log whose last line a crash cut short gets no record glued onto it, resumed or not.
 #[test]
 fn a_partial_last_line_is_removed_before_appending() {

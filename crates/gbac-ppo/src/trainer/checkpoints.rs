@@ -126,9 +126,14 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             path: path.clone(),
             reason,
         };
+        let env_state = self.envs.save_state().unwrap_or_default();
         Ok(Checkpoint {
             meta: CheckpointMeta {
-                env_statistics: self.envs.save_statistics(),
+                // Once: a saved state holds its wrappers' statistics.
+                env_statistics: env_state
+                    .is_empty()
+                    .then(|| self.envs.save_statistics())
+                    .flatten(),
                 ..self.meta(started)
             },
             model: model_bytes(&self.model).map_err(bad)?,
@@ -144,7 +149,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
                 .into_bytes()
                 .map_err(|e| bad(format!("{e:?}")))?
                 .to_vec(),
-            env_state: self.envs.save_state().unwrap_or_default(),
+            env_state,
             rollout_state: self.rollout_state_bytes(),
         })
     }
@@ -180,7 +185,10 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             return false;
         }
         if let Err(e) = self.envs.load_state(env_state) {
-            eprintln!("resume: the environments refused their saved state ({e}); they restart");
+            eprintln!(
+                "resume: the environments refused their saved state ({e}); they restart, and \
+                 so do their wrappers' statistics (the state held them)"
+            );
             return false;
         }
         let device = self.state.lstm.first().map(|s| s.h.device());
