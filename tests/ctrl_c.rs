@@ -24,8 +24,8 @@ use gbac::networks::Agent;
 use gbac::ppo::Checkpoint;
 use gbac::ppo::load_model_bytes;
 
-/// The environment variable that turns [`child_pong_trainer`] into a Pong trainer: the
-/// command line's arguments, one per line.
+/// The environment variable that turns [`child_pong_trainer`] into a trainer: the game
+/// (`pong` or `car_racing`), then the command line's arguments, one per line.
 const ARGS: &str = "GBAC_TEST_CTRL_C_ARGS";
 
 /// Whether gbac's Python with `backend` is there; `GBAC_REQUIRE_PYTHON=1` makes its absence
@@ -53,8 +53,8 @@ fn ignores_sigint() -> Option<bool> {
 }
 
 /// Not a test of its own: the child process the tests below start. With
-/// `GBAC_TEST_CTRL_C_ARGS` it runs the pong example's command line and exits as the example
-/// does (130 after a SIGINT); without it, it returns.
+/// `GBAC_TEST_CTRL_C_ARGS` it runs the pong (or car_racing) example's command line and
+/// exits as the example does (130 after a SIGINT); without it, it returns.
 #[test]
 fn child_pong_trainer() {
     let Some(args) = std::env::var_os(ARGS) else {
@@ -67,8 +67,13 @@ fn child_pong_trainer() {
         );
     }
     let args = args.to_string_lossy().into_owned();
-    let cli = Cli::try_parse_from(std::iter::once("pong").chain(args.lines())).unwrap();
-    let code = match cli::run(Game::Pong, cli) {
+    let mut lines = args.lines();
+    let game = match lines.next() {
+        Some("car_racing") => Game::CarRacing,
+        _ => Game::Pong,
+    };
+    let cli = Cli::try_parse_from(std::iter::once(game.name()).chain(lines)).unwrap();
+    let code = match cli::run(game, cli) {
         Ok(()) => stopped_by_signal().map_or(0, |sig| 128 + sig),
         Err(e) => {
             eprintln!("error: {e}");
@@ -79,6 +84,12 @@ fn child_pong_trainer() {
 }
 
 fn pong_args(run_dir: &Path, backend: &str) -> Vec<String> {
+    game_args(run_dir, backend, 1024)
+}
+
+/// A small run's flags: 2 envs x 32 steps, `total` steps, 1 test episode.
+fn game_args(run_dir: &Path, backend: &str, total: u64) -> Vec<String> {
+    let total = total.to_string();
     [
         "--run-dir",
         run_dir.to_str().unwrap(),
@@ -91,8 +102,7 @@ fn pong_args(run_dir: &Path, backend: &str) -> Vec<String> {
         "--num-minibatches",
         "2",
         "--total-steps",
-        // 16 updates: far more than run before the signal lands.
-        "1024",
+        &total,
         "--eval-episodes",
         "1",
         "--no-tensorboard",
@@ -134,12 +144,13 @@ fn lines(path: &Path) -> usize {
     std::fs::read_to_string(path).map_or(0, |s| s.lines().count())
 }
 
-/// Starts the trainer with `args` in a process group of its own (through `python`, which
+/// Starts the `game`'s trainer with `args` in a process group of its own (through `python`, which
 /// resets SIGINT to its default), waits for its second logged update, sends SIGINT to the
 /// whole group as a terminal's Ctrl-C does (`presses` times, 50 ms apart), and returns its
 /// exit code and its stdout and stderr.
 fn ctrl_c_after_two_updates(
     python: &Python,
+    game: Game,
     run_dir: &Path,
     args: &[String],
     presses: usize,
@@ -153,7 +164,7 @@ fn ctrl_c_after_two_updates(
         .arg(std::env::current_exe().unwrap())
         .args(["--exact", "child_pong_trainer", "--nocapture"])
         .args(["--test-threads", "1"])
-        .env(ARGS, args.join("\n"))
+        .env(ARGS, format!("{}\n{}", game.name(), args.join("\n")))
         .process_group(0)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -199,7 +210,7 @@ fn ctrl_c_after_two_updates(
 
 /// What every backend's Ctrl-C leaves: exit 130, the trainer's own lines and no Python
 /// traceback, a checkpoint of every logged update. Returns the checkpoint.
-fn check_clean_stop(run_dir: &Path, code: i32, text: &str) -> Checkpoint {
+fn check_clean_stop(run_dir: &Path, code: i32, text: &str, updates: u64) -> Checkpoint {
     assert_eq!(code, 130, "{text}");
     assert!(text.contains("SIGINT (Ctrl-C) received"), "{text}");
     assert!(text.contains("stopped by SIGINT (Ctrl-C)"), "{text}");
@@ -218,12 +229,12 @@ fn check_clean_stop(run_dir: &Path, code: i32, text: &str) -> Checkpoint {
         lines(&run_dir.join("metrics.jsonl")),
         "{text}"
     );
-    assert!(ckpt.meta.update < 16, "the run was not stopped early");
+    assert!(ckpt.meta.update < updates, "the run was not stopped early");
     ckpt
 }
 
 /// Gymnasium saves its games: the resume continues them and equals a run never stopped,
-/// bit for bit (weights, optimiser, games, episodes).
+/// bit for bit (weights, games, episodes).
 #[test]
 fn ctrl_c_on_gymnasium_pong_stops_cleanly_and_resumes_exactly() {
     let Some(python) = python(Backend::Gymnasium) else {
@@ -232,33 +243,40 @@ fn ctrl_c_on_gymnasium_pong_stops_cleanly_and_resumes_exactly() {
     let dir = tempfile::tempdir().unwrap();
     let stopped = dir.path().join("stopped");
     let args = pong_args(&stopped, "gymnasium");
-    let (code, text) = ctrl_c_after_two_updates(&python, &stopped, &args, 1);
-    let ckpt = check_clean_stop(&stopped, code, &text);
+    let (code, text) = ctrl_c_after_two_updates(&python, Game::Pong, &stopped, &args, 1);
+    let ckpt = check_clean_stop(&stopped, code, &text, 16);
     assert!(
         !ckpt.env_state.is_empty() && !ckpt.rollout_state.is_empty(),
         "the games' state was not saved:\n{text}"
     );
 
-    // Resumed here, and straight through in another directory, both to the plan's end.
-    let options = Cli::try_parse_from(std::iter::once("pong".into()).chain(args))
-        .unwrap()
-        .run
-        .options()
-        .unwrap();
+    resume_equals_straight(Game::Pong, dir.path(), &args, |d| pong_args(d, "gymnasium"));
+}
+
+/// Resumes the stopped run (its directory in `args`) here, trains the same run straight
+/// through in another directory of `dir`, and checks both end with the same weights, games
+/// and episodes.
+fn resume_equals_straight(
+    game: Game,
+    dir: &Path,
+    args: &[String],
+    args_for: impl Fn(&Path) -> Vec<String>,
+) {
+    let parse = |args: Vec<String>| {
+        Cli::try_parse_from(std::iter::once(game.name().to_string()).chain(args)).unwrap()
+    };
+    let stopped = parse(args.to_vec()).run.run_dir.unwrap();
+    let options = parse(args.to_vec()).run.options().unwrap();
     let resumed = Experiment::load(&stopped).unwrap();
     resumed.train_with(&stopped, true, options).unwrap();
-    let straight = dir.path().join("straight");
-    let cli = Cli::try_parse_from(
-        std::iter::once("pong".into()).chain(pong_args(&straight, "gymnasium")),
-    )
-    .unwrap();
-    let exp = cli.run.experiment(Game::Pong).unwrap();
+    let straight = dir.join("straight");
+    let exp = parse(args_for(&straight)).run.experiment(game).unwrap();
     assert_eq!(exp, resumed);
     exp.train_with(&straight, false, options).unwrap();
 
     let a = Checkpoint::load(&stopped.join("latest.ckpt")).unwrap();
     let b = Checkpoint::load(&straight.join("latest.ckpt")).unwrap();
-    assert_eq!(a.meta.update, 16);
+    assert_eq!(a.meta.update, exp.train.num_updates());
     assert_eq!(
         (a.meta.global_step, a.meta.episodes),
         (b.meta.global_step, b.meta.episodes)
@@ -280,7 +298,40 @@ fn ctrl_c_on_gymnasium_pong_stops_cleanly_and_resumes_exactly() {
     );
 }
 
-/// envpool cannot save its games (their resume restarts them), but a Ctrl-C stops it as
+/// CarRacing's games cannot clone their state; the worker replays them (the seed of the last
+/// reset and the actions since), so a stopped CarRacing run resumes as exactly as Pong, on
+/// gymnasium and on envpool.
+#[test]
+fn ctrl_c_on_car_racing_resumes_exactly_on_both_backends() {
+    for backend in [Backend::Gymnasium, Backend::Envpool] {
+        let Some(python) = python(backend) else {
+            continue;
+        };
+        let name = match backend {
+            Backend::Envpool => "envpool",
+            _ => "gymnasium",
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let stopped = dir.path().join("stopped");
+        // 6 updates.
+        let args = game_args(&stopped, name, 384);
+        let (code, text) = ctrl_c_after_two_updates(&python, Game::CarRacing, &stopped, &args, 1);
+        let ckpt = check_clean_stop(&stopped, code, &text, 6);
+        assert!(
+            !ckpt.env_state.is_empty(),
+            "{name}: the games were not saved"
+        );
+        assert_eq!(
+            ckpt.meta.env_statistics, None,
+            "kept once, in the games' state"
+        );
+        resume_equals_straight(Game::CarRacing, dir.path(), &args, |d| {
+            game_args(d, name, 384)
+        });
+    }
+}
+
+/// envpool cannot save its Atari games (their resume restarts them), but a Ctrl-C stops it as
 /// cleanly: exit 130, a checkpoint, no traceback.
 #[test]
 fn ctrl_c_on_envpool_pong_stops_cleanly() {
@@ -290,8 +341,8 @@ fn ctrl_c_on_envpool_pong_stops_cleanly() {
     let dir = tempfile::tempdir().unwrap();
     let stopped = dir.path().join("stopped");
     let args = pong_args(&stopped, "envpool");
-    let (code, text) = ctrl_c_after_two_updates(&python, &stopped, &args, 1);
-    check_clean_stop(&stopped, code, &text);
+    let (code, text) = ctrl_c_after_two_updates(&python, Game::Pong, &stopped, &args, 1);
+    check_clean_stop(&stopped, code, &text, 16);
 }
 
 /// A second Ctrl-C stops at once, without waiting for the update; the last checkpoint
@@ -306,7 +357,7 @@ fn a_second_ctrl_c_stops_at_once_with_the_last_checkpoint() {
     let stopped = dir.path().join("stopped");
     let mut args = pong_args(&stopped, "gymnasium");
     args.extend(["--checkpoint-every".into(), "1".into()]);
-    let (code, text) = ctrl_c_after_two_updates(&python, &stopped, &args, 2);
+    let (code, text) = ctrl_c_after_two_updates(&python, Game::Pong, &stopped, &args, 2);
     assert_eq!(code, 130, "{text}");
     assert!(
         text.contains("SIGINT (Ctrl-C) again: stopping now"),

@@ -371,6 +371,115 @@ class EnvpoolCarRacing(EnvpoolGame, ContinuousGame):
         return obs[0], -1
 
 
+class Replayed(Game):
+    """Exact save and restore for a game that cannot clone its state (Box2D CarRacing on
+    gymnasium and on envpool): its state is the seed of its last reset and the actions since.
+
+    Every reset is seeded: a reset asked with a seed takes it, and starts a stream of seeds
+    drawn from it; a reset asked without one (after an episode ends) takes the stream's next
+    seed. `save` keeps the reset's seed, the stream's state, the actions since the reset and
+    a hash of the last frame; `load` resets the game with that seed, plays the actions again
+    and checks the frame against the hash, so a game that does not repeat itself is named,
+    not resumed wrong. Saving costs nothing while playing (the actions are kept as they
+    come); loading replays at most one episode."""
+
+    def __init__(self, game):
+        self.game = game
+        self.layout = game.layout
+        self.shape = game.shape
+        self.action = game.action
+        self.meanings = game.meanings
+        self.stream = None
+        self.reset_seed = None
+        self.actions = []
+        self.frame = None
+
+    def _keep(self, frame):
+        if self.frame is None or self.frame.shape != frame.shape:
+            self.frame = np.empty_like(frame)
+        np.copyto(self.frame, frame)
+
+    def reset(self, seed):
+        if seed is not None:
+            self.stream = np.random.default_rng(int(seed))
+            self.reset_seed = int(seed)
+        else:
+            if self.stream is None:
+                # Never seeded: a fresh stream (still saved, so the replay is exact).
+                self.stream = np.random.default_rng()
+            self.reset_seed = int(self.stream.integers(0, 2**31))
+        self.actions = []
+        frame, lives = self.game.reset(self.reset_seed)
+        self._keep(frame)
+        return frame, lives
+
+    def step(self, action):
+        if "discrete" in self.action:
+            self.actions.append(int(action))
+        else:
+            self.actions.append(np.array(action, dtype="<f4", copy=True))
+        out = self.game.step(action)
+        self._keep(out[0])
+        return out
+
+    @staticmethod
+    def _hash(frame):
+        import hashlib
+
+        return hashlib.blake2b(np.ascontiguousarray(frame).data, digest_size=16).hexdigest()
+
+    def save(self):
+        import pickle
+
+        if self.reset_seed is None:
+            raise WorkerError("a game that was never reset has no state to save")
+        # The actions as one array of bytes: the same game gives the same bytes, whatever
+        # history (a load, a pickle round trip) its action objects have.
+        if "discrete" in self.action:
+            actions = np.asarray(self.actions, dtype="<i8").tobytes()
+        else:
+            dim = len(self.action["low"])
+            actions = np.asarray(self.actions, dtype="<f4").reshape(len(self.actions), dim)
+            actions = actions.tobytes()
+        return pickle.dumps(
+            {
+                "replay": 1,
+                "reset_seed": self.reset_seed,
+                "stream": self.stream.bit_generator.state,
+                "actions": actions,
+                "frame": self._hash(self.frame),
+            }
+        )
+
+    def _actions_of(self, data):
+        if "discrete" in self.action:
+            return [int(a) for a in np.frombuffer(data, dtype="<i8")]
+        dim = len(self.action["low"])
+        return [row.copy() for row in np.frombuffer(data, dtype="<f4").reshape(-1, dim)]
+
+    def load(self, state):
+        import pickle
+
+        saved = pickle.loads(state)
+        if not isinstance(saved, dict) or saved.get("replay") != 1:
+            raise WorkerError(f"not a saved {type(self.game).__name__} replay")
+        actions = self._actions_of(saved["actions"])
+        frame, _ = self.game.reset(saved["reset_seed"])
+        for action in actions:
+            frame = self.game.step(action)[0]
+        if self._hash(frame) != saved["frame"]:
+            raise WorkerError(
+                f"{type(self.game).__name__}: resetting with seed {saved['reset_seed']} and "
+                f"playing its {len(actions)} actions again did not give the saved "
+                f"frame: this game does not repeat itself, so it cannot be resumed exactly"
+            )
+        self._keep(frame)
+        self.stream = np.random.default_rng()
+        self.stream.bit_generator.state = saved["stream"]
+        self.reset_seed = saved["reset_seed"]
+        self.actions = actions
+
+
 def make_game(config):
     backend = config.get("backend", "gymnasium")
     kind = config["kind"]
@@ -382,7 +491,7 @@ def make_game(config):
         if kind == "atari":
             return GymnasiumAtari(env_id, noop_max, skip, kwargs)
         if kind == "car_racing":
-            return GymnasiumCarRacing(env_id, skip, kwargs)
+            return Replayed(GymnasiumCarRacing(env_id, skip, kwargs))
     elif backend == "envpool":
         try:
             import envpool  # noqa: F401
@@ -394,7 +503,7 @@ def make_game(config):
         if kind == "atari":
             return EnvpoolAtari(env_id, noop_max, skip, kwargs)
         if kind == "car_racing":
-            return EnvpoolCarRacing(env_id, skip, kwargs)
+            return Replayed(EnvpoolCarRacing(env_id, skip, kwargs))
     raise WorkerError(f"unknown backend '{backend}' or game kind '{kind}'")
 
 

@@ -111,6 +111,74 @@ class ReferenceAtariTest(unittest.TestCase):
         self.assertEqual(episodes, [(3.0, 3)])
 
 
+class SeededGame(w.Game):
+    """A raw continuous game whose frames follow from its reset seed and its actions (or,
+    with `fixed=False`, from a generator of its own that no seed reaches); ends at step 5."""
+
+    layout = "hwc"
+    shape = (2, 2, 3)
+    action = {"low": [-1.0], "high": [1.0]}
+    meanings = []
+
+    def __init__(self, fixed=True):
+        self.fixed = fixed
+        self.own = np.random.default_rng()
+        self.resets = []
+
+    def reset(self, seed):
+        self.resets.append(seed)
+        self.value = seed % 251 if self.fixed else int(self.own.integers(251))
+        self.t = 0
+        return np.full(self.shape, self.value, np.uint8), -1
+
+    def step(self, action):
+        self.t += 1
+        self.value = (self.value * 7 + int(float(action[0]) * 10) + 3) % 251
+        done = self.t == 5
+        return np.full(self.shape, self.value, np.uint8), 1.0, done, False, -1, None
+
+
+class ReplayedTest(unittest.TestCase):
+    def test_a_replayed_game_steps_on_like_the_original_across_resets(self):
+        a = w.Replayed(SeededGame())
+        a.reset(7)
+        acts = [np.array([x], np.float32) for x in (0.1, -0.5, 0.9, 0.3, -1.0, 0.2, 0.4)]
+        for x in acts[:3]:
+            a.step(x)
+        state = a.save()
+        b = w.Replayed(SeededGame())
+        b.reset(123)
+        b.load(state)
+        self.assertEqual(b.game.resets[-1], 7, "replayed from the saved reset's seed")
+        for x in acts[3:5]:
+            fa, fb = a.step(x)[0].copy(), b.step(x)[0].copy()
+            np.testing.assert_array_equal(fa, fb)
+        # The episode ended: the next reset takes the stream's next seed, on both.
+        self.assertEqual(a.reset(None)[0].tolist(), b.reset(None)[0].tolist())
+        self.assertEqual(a.game.resets[-1], b.game.resets[-1])
+        self.assertNotIn(a.game.resets[-1], (None, 7))
+        # Saved after that unseeded reset, the replay starts from its seed.
+        a.step(acts[5])
+        c = w.Replayed(SeededGame())
+        c.load(a.save())
+        np.testing.assert_array_equal(a.step(acts[6])[0], c.step(acts[6])[0])
+
+    def test_a_game_that_does_not_repeat_itself_is_named(self):
+        a = w.Replayed(SeededGame(fixed=False))
+        a.reset(7)
+        a.step(np.array([0.5], np.float32))
+        state = a.save()
+        b = w.Replayed(SeededGame(fixed=False))
+        with self.assertRaisesRegex(w.WorkerError, "does not repeat itself"):
+            # 1 in 251 that the frames agree by chance: try a few times.
+            for _ in range(3):
+                b.load(state)
+
+    def test_a_game_never_reset_has_nothing_to_save(self):
+        with self.assertRaisesRegex(w.WorkerError, "never reset"):
+            w.Replayed(SeededGame()).save()
+
+
 class HelpersTest(unittest.TestCase):
     def test_clip_action_maps_nan_to_zero_then_clips(self):
         low, high = np.array([-1, 0, 0], np.float32), np.ones(3, np.float32)

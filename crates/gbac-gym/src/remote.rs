@@ -168,7 +168,10 @@ impl Env for RemoteEnv {
     }
 
     /// gymnasium's Atari games: the emulator with its RNG, the no-op generator and the
-    /// episode counters (ALE's `cloneState`); `None` for the others (Box2D, envpool). A
+    /// episode counters (ALE's `cloneState`); CarRacing (Box2D, on gymnasium or envpool):
+    /// the seed of its last reset, the stream its next reset seeds come from and the actions
+    /// since, which a load plays again and checks against a hash of the last frame; `None`
+    /// for envpool's Atari games. A
     /// failure while saving ([`RemoteEnv::try_save_state`]) is printed and gives `None`: the
     /// checkpoint then holds no env state and its resume restarts the games, and says so.
     fn save_state(&self) -> Option<Vec<u8>> {

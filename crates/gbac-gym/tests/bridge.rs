@@ -319,44 +319,26 @@ fn atari_batches_save_and_restore_exactly() {
         return;
     };
     let config = pong(&py).with_num_envs(3).with_workers(2);
-    let mut a = config.build().unwrap();
-    a.reset(21).unwrap();
     let actions = |t: usize| Actions::Discrete(vec![t % 6, (t * 5 + 1) % 6, (t * 3 + 2) % 6]);
-    for t in 0..60 {
-        a.step(&actions(t)).unwrap();
-    }
-    let state = a.save_state().expect("Atari over gymnasium saves");
-    let mut b = config.build().unwrap();
-    b.reset(999).unwrap();
-    b.load_state(&state).unwrap();
-    assert_eq!(a.observations(), b.observations());
-    for t in 60..260 {
-        let (frames, rewards, dones) = {
-            let s = a.step(&actions(t)).unwrap();
-            (
-                s.observations.to_vec(),
-                s.rewards.to_vec(),
-                (0..3).map(|i| s.done(i)).collect::<Vec<_>>(),
-            )
-        };
-        let s = b.step(&actions(t)).unwrap();
-        assert_eq!(s.rewards, &rewards[..], "step {t}");
-        assert_eq!(
-            (0..3).map(|i| s.done(i)).collect::<Vec<_>>(),
-            dones,
-            "step {t}"
-        );
-        assert!(s.observations == &frames[..], "frames at step {t}");
-    }
-    // CarRacing cannot: the trainer then restarts its games from a reseeded reset.
-    let car = GymConfig::car_racing()
+    common::saved_batch_steps_on_like_the_original(&config, &actions, 60, 200);
+}
+
+/// Box2D CarRacing cannot clone its state: the worker replays it (the seed of its last reset
+/// and the actions since), and the restored batch steps on as the original does, across the
+/// episode's end (at 250 steps) where the next reset's seed comes from the saved stream.
+#[test]
+fn car_racing_batches_save_and_restore_exactly_by_replay() {
+    let Some(py) = common::python(Backend::Gymnasium) else {
+        return;
+    };
+    let config = GymConfig::car_racing()
         .with_python(py.executable())
         .with_num_envs(1);
-    let mut car = car.build().unwrap();
+    common::saved_batch_steps_on_like_the_original(&config, &common::car_actions(1), 245, 10);
+    // What its Rust wrappers learn (the return normaliser's statistics) can also be kept
+    // apart from the games.
+    let mut car = config.build().unwrap();
     car.reset(1).unwrap();
-    assert!(car.save_state().is_none());
-    // What its Rust wrappers learn (the return normaliser's statistics) is kept apart, for
-    // the restarted games to go on with.
     let statistics = car
         .save_statistics()
         .expect("CarRacing normalises its returns");

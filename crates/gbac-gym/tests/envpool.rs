@@ -73,6 +73,19 @@ fn envpool_car_racing_steps_to_its_time_limit() {
     assert!(steps <= 250);
 }
 
+/// envpool's CarRacing is restored by replay too, across its episode's end.
+#[test]
+fn envpool_car_racing_batches_save_and_restore_exactly_by_replay() {
+    let Some(py) = common::python(Backend::Envpool) else {
+        return;
+    };
+    let config = GymConfig::car_racing()
+        .with_backend(Backend::Envpool)
+        .with_python(py.executable())
+        .with_num_envs(2);
+    common::saved_batch_steps_on_like_the_original(&config, &common::car_actions(2), 245, 10);
+}
+
 #[test]
 fn envpool_unknown_ids_name_close_matches() {
     let Some(py) = common::python(Backend::Envpool) else {

@@ -296,7 +296,6 @@ fn skip_part(
     name: &str,
     checked: bool,
 ) -> Result<(), PpoError> {
-    use std::io::Seek as _;
     let truncated = || err(path, format!("truncated in its {name}"));
     let mut len = [0u8; 8];
     file.read_exact(&mut len).map_err(|_| truncated())?;

@@ -94,3 +94,63 @@ pub fn parts_step_like_the_whole(config: gbac_gym::GymConfig, steps: usize) {
     let err = parts.step_end(0..2).unwrap_err().to_string();
     assert!(err.contains("were not begun"), "{err}");
 }
+
+/// Steps a batch of `config` `before` steps with `actions(t)`, saves it, and checks that a
+/// second batch (reset otherwise, then loaded with the state) steps the next `after` steps
+/// as the first does, frame for frame, reward for reward, episode end for episode end.
+#[allow(dead_code)]
+pub fn saved_batch_steps_on_like_the_original(
+    config: &gbac_gym::GymConfig,
+    actions: &dyn Fn(usize) -> gbac_envs::Actions,
+    before: usize,
+    after: usize,
+) {
+    use gbac_envs::VecEnv;
+
+    let mut a = config.build().unwrap();
+    let n = a.num_envs();
+    a.reset(21).unwrap();
+    for t in 0..before {
+        a.step(&actions(t)).unwrap();
+    }
+    let state = a.save_state().expect("the batch saves its games");
+    let mut b = config.build().unwrap();
+    b.reset(999).unwrap();
+    b.load_state(&state).unwrap();
+    assert_eq!(a.observations(), b.observations());
+    let mut ends = 0;
+    for t in before..before + after {
+        let (frames, rewards, dones) = {
+            let s = a.step(&actions(t)).unwrap();
+            (
+                s.observations.to_vec(),
+                s.rewards.to_vec(),
+                (0..n).map(|i| s.done(i)).collect::<Vec<_>>(),
+            )
+        };
+        ends += dones.iter().filter(|d| **d).count();
+        let s = b.step(&actions(t)).unwrap();
+        assert_eq!(s.rewards, &rewards[..], "step {t}");
+        assert_eq!(
+            (0..n).map(|i| s.done(i)).collect::<Vec<_>>(),
+            dones,
+            "step {t}"
+        );
+        assert!(s.observations == &frames[..], "frames at step {t}");
+    }
+    eprintln!("{after} steps after the restore, {ends} episode ends, equal");
+}
+
+/// CarRacing's actions for the save-and-restore checks: steering that sweeps, some gas.
+#[allow(dead_code)]
+pub fn car_actions(n: usize) -> impl Fn(usize) -> gbac_envs::Actions {
+    move |t| gbac_envs::Actions::Continuous {
+        dim: 3,
+        values: (0..n)
+            .flat_map(|i| {
+                let steer = (((t * 7 + i * 13) % 21) as f32 - 10.0) / 10.0;
+                [steer, 0.4, if t % 9 == 0 { 0.3 } else { 0.0 }]
+            })
+            .collect(),
+    }
+}
