@@ -481,6 +481,7 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
     assert!(err.contains("--eval-episodes is 0"), "{err}");
     assert_eq!(std::fs::read(run_dir.join("results.json")).unwrap(), before);
     eval_options_choose_the_checkpoint_and_the_output(&run_dir, &dir.path().join("eval"));
+    an_exported_agent_is_checked_and_tested(&run_dir, &dir.path().join("export"));
     assert_eq!(std::fs::read(run_dir.join("results.json")).unwrap(), before);
     // A finished run is not overwritten by a new one; the same command continues it (here:
     // nothing left to train); resuming it uses its own settings.
@@ -611,6 +612,73 @@ fn eval_options_choose_the_checkpoint_and_the_output(run_dir: &Path, scratch: &P
         .to_string();
     assert!(
         err.contains("--frame 100000: the recorded test episode has"),
+        "{err}"
+    );
+}
+
+/// `export` writes a run's agent (weights without optimiser or game state, the experiment,
+/// SHA256SUMS); `eval` tests it from there; a damaged file is named; `eval --pretrained`
+/// says where this checkout's agent would be when it ships none.
+fn an_exported_agent_is_checked_and_tested(run_dir: &Path, scratch: &Path) {
+    use gbac::experiment::pretrained;
+    let agent = scratch.join("agent");
+    let cli = Cli::try_parse_from([
+        "catch",
+        "export",
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+        "--out",
+        agent.to_str().unwrap(),
+    ])
+    .unwrap();
+    run(Game::Catch, cli).unwrap();
+    let mut files: Vec<String> = std::fs::read_dir(&agent)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    files.sort();
+    assert_eq!(files, ["SHA256SUMS", "best.ckpt", "experiment.json"]);
+    let ckpt = gbac::ppo::Checkpoint::load(&agent.join("best.ckpt")).unwrap();
+    assert!(ckpt.optim_main.is_empty() && ckpt.env_state.is_empty());
+    let original = gbac::ppo::Checkpoint::load(&run_dir.join("best.ckpt")).unwrap();
+    assert!(ckpt.model == original.model);
+    pretrained::verify(&agent).unwrap();
+    let sums = std::fs::read_to_string(agent.join("SHA256SUMS")).unwrap();
+    assert_eq!(sums.lines().count(), 2);
+    assert!(
+        sums.lines()
+            .all(|l| l.len() > 66 && l.as_bytes()[64..66] == *b"  "),
+        "{sums}"
+    );
+    // Tested from there, like a run (no training episodes: no learning curve).
+    let out = scratch.join("tested");
+    catch_eval(&[
+        "--run-dir",
+        agent.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--eval-episodes",
+        "2",
+    ])
+    .unwrap();
+    assert_eq!(Results::load(&out).unwrap().test_episodes, 2);
+    assert!(!out.join("learning_curve.png").exists());
+    // One flipped byte of the weights is named.
+    let path = agent.join("best.ckpt");
+    let mut bytes = std::fs::read(&path).unwrap();
+    let at = bytes.len() / 2;
+    bytes[at] ^= 1;
+    std::fs::write(&path, &bytes).unwrap();
+    let err = pretrained::verify(&agent).unwrap_err().to_string();
+    assert!(
+        err.contains("best.ckpt: its SHA-256 is") && err.contains("damaged"),
+        "{err}"
+    );
+    // This checkout ships no Catch agent.
+    assert!(!pretrained::shipped(Game::Catch).exists());
+    let err = catch_eval(&["--pretrained"]).unwrap_err().to_string();
+    assert!(
+        err.contains("ships no pretrained catch agent") && err.contains("assets/pretrained/catch"),
         "{err}"
     );
 }

@@ -33,8 +33,13 @@ pub enum Command {
     /// pictures.
     Eval {
         /// The run directory.
-        #[arg(long)]
-        run_dir: PathBuf,
+        #[arg(long, required_unless_present = "pretrained")]
+        run_dir: Option<PathBuf>,
+        /// Test the trained agent this checkout ships for the game
+        /// (`assets/pretrained/<game>`, its SHA256SUMS checked first); results go to
+        /// `runs/pretrained-<game>` unless `--out` says otherwise.
+        #[arg(long, conflicts_with_all = ["run_dir", "checkpoint"])]
+        pretrained: bool,
         /// Which checkpoint: `best` (the paper's protocol; `latest.ckpt` while there is no
         /// best), `latest`, or the path of a checkpoint file of this run's model.
         #[arg(long, default_value = "best")]
@@ -54,6 +59,16 @@ pub enum Command {
         /// Where to compute (default: the run's own device).
         #[arg(long, value_parser = parse_device)]
         device: Option<DeviceChoice>,
+    },
+    /// Write a run's trained agent (best.ckpt without optimiser or game state,
+    /// experiment.json, SHA256SUMS) into a folder of its own, to ship or share.
+    Export {
+        /// The run directory.
+        #[arg(long)]
+        run_dir: PathBuf,
+        /// The folder to write (e.g. `assets/pretrained/<game>`).
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Train and test N seeds (seed, seed+1, ...) and report mean +- std over them.
     Seeds {
@@ -431,21 +446,57 @@ pub fn run(game: Game, cli: Cli) -> Result<()> {
         None => train_one(game, &cli.run),
         Some(Command::Eval {
             run_dir,
+            pretrained,
             checkpoint,
             out,
             frame,
             eval_episodes,
             device,
-        }) => eval(
-            &run_dir,
-            &EvalOptions {
-                checkpoint,
-                out,
-                frame,
-            },
-            eval_episodes,
-            device,
-        ),
+        }) => {
+            let (dir, out) = match (run_dir, pretrained) {
+                (Some(dir), false) => (dir, out),
+                _ => {
+                    let dir = super::pretrained::shipped(game);
+                    if !dir.is_dir() {
+                        return Err(format!(
+                            "this checkout ships no pretrained {} agent ({} does not exist): \
+                             train one, then `export --run-dir RUN --out {}`",
+                            game.name(),
+                            dir.display(),
+                            dir.display()
+                        )
+                        .into());
+                    }
+                    super::pretrained::verify(&dir)?;
+                    let out = out.or_else(|| {
+                        Some(PathBuf::from("runs").join(format!("pretrained-{}", game.name())))
+                    });
+                    (dir, out)
+                }
+            };
+            eval(
+                &dir,
+                &EvalOptions {
+                    checkpoint,
+                    out,
+                    frame,
+                },
+                eval_episodes,
+                device,
+            )
+        }
+        Some(Command::Export { run_dir, out }) => {
+            let bytes = super::pretrained::export(&run_dir, &out)?;
+            println!(
+                "exported {} to {} ({:.1} MB of weights; check with `sha256sum -c SHA256SUMS` \
+                 there, test with `eval --run-dir {}`)",
+                run_dir.display(),
+                out.display(),
+                bytes as f64 / 1e6,
+                out.display()
+            );
+            Ok(())
+        }
         Some(Command::Seeds {
             seeds,
             parallel,

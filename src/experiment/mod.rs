@@ -36,6 +36,8 @@ pub mod credit;
 mod eval;
 mod game;
 #[cfg(feature = "runner")]
+pub mod pretrained;
+#[cfg(feature = "runner")]
 pub mod report;
 mod results;
 mod settings;
