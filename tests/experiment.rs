@@ -153,6 +153,25 @@ fn flags_override_the_games_defaults() {
         (quirky.train.adam_eps, quirky.train.target_kl),
         (1e-8, Some(0.02))
     );
+    // CarRacing stops its epochs at an approximate KL of 0.03, as the paper's CarRacing code
+    // does; the flags undo it or read the paper's last minibatch.
+    let car = |args: &[&str]| {
+        Cli::try_parse_from(std::iter::once("car_racing").chain(args.iter().copied()))
+            .unwrap()
+            .run
+            .experiment(Game::CarRacing)
+            .unwrap()
+            .train
+    };
+    assert_eq!(car(&[]).target_kl, Some(0.03));
+    assert!(!car(&[]).quirks.kl_stop_last_minibatch);
+    assert_eq!(car(&["--no-target-kl"]).target_kl, None);
+    assert!(
+        car(&["--quirk-kl-last-minibatch"])
+            .quirks
+            .kl_stop_last_minibatch
+    );
+    assert!(Cli::try_parse_from(["car_racing", "--no-target-kl", "--target-kl", "0.1"]).is_err());
     // Every setting survives the trip a parallel seed or a Slurm task takes: flags ->
     // experiment -> file -> the child's `--experiment`.
     let dir = tempfile::tempdir().unwrap();

@@ -234,6 +234,10 @@ pub struct RunArgs {
     /// Stop an update's epochs early above this approximate KL.
     #[arg(long, allow_negative_numbers = true)]
     pub target_kl: Option<f64>,
+    /// No early stop on the approximate KL (CarRacing's default stops at 0.03, as the
+    /// paper's CarRacing code).
+    #[arg(long, conflicts_with = "target_kl")]
+    pub no_target_kl: bool,
     /// Sigma of GBAC's truncated-normal location policy (the starting value when learned).
     #[arg(long, allow_negative_numbers = true)]
     pub location_sigma: Option<f64>,
@@ -271,6 +275,10 @@ pub struct RunArgs {
     /// The paper code's quirk: detach the location LSTM's output before the locator.
     #[arg(long)]
     pub quirk_detach_locator: bool,
+    /// The paper code's (and CleanRL's) early stop: --target-kl read from each epoch's last
+    /// minibatch alone, not the epoch's mean.
+    #[arg(long)]
+    pub quirk_kl_last_minibatch: bool,
 }
 
 fn parse_backend(s: &str) -> std::result::Result<Backend, String> {
@@ -400,6 +408,9 @@ impl RunArgs {
             device => exp.device,
             location_sigma => exp.location_sigma,
         );
+        if self.no_target_kl {
+            t.target_kl = None;
+        }
         if self.target_kl.is_some() {
             t.target_kl = self.target_kl;
         }
@@ -411,6 +422,7 @@ impl RunArgs {
         t.clip_vloss &= !self.no_clip_vloss;
         t.quirks.minibatch_mean_location_ratio |= self.quirk_minibatch_location_ratio;
         t.quirks.location_reset_each_rollout |= self.quirk_location_reset;
+        t.quirks.kl_stop_last_minibatch |= self.quirk_kl_last_minibatch;
         exp.detach_locator_input |= self.quirk_detach_locator;
         exp.learn_location_sigma =
             (exp.learn_location_sigma || self.learn_location_sigma) && !self.fixed_location_sigma;

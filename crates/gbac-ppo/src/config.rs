@@ -106,6 +106,11 @@ pub struct Quirks {
     pub minibatch_mean_location_ratio: bool,
     /// Restart every rollout's first glimpse at the centre instead of carrying the location.
     pub location_reset_each_rollout: bool,
+    /// [`TrainConfig::target_kl`] read from the epoch's last minibatch alone (the paper's
+    /// CarRacing code and CleanRL's), instead of the epoch's mean over its minibatches
+    /// (CarRacing's minibatches are 64 samples: one is a noisy estimate).
+    #[serde(default)]
+    pub kl_stop_last_minibatch: bool,
 }
 
 impl TrainConfig {
@@ -142,9 +147,17 @@ impl TrainConfig {
     }
 
     /// The paper's CarRacing setting: 1 x 2048, 32 x 10, clip 0.2 / 0.2, no entropy bonus,
-    /// LR 3e-4 / 3e-5, 5M steps.
+    /// LR 3e-4 / 3e-5, the epochs stopped early once the approximate KL passes 0.03 (the
+    /// paper's CarRacing scripts' `--kle-stop` with `--target-kl 0.03`, on by default there),
+    /// 5M steps.
+    ///
+    /// ```
+    /// assert_eq!(gbac_ppo::TrainConfig::car_racing().target_kl, Some(0.03));
+    /// assert_eq!(gbac_ppo::TrainConfig::atari().target_kl, None);
+    /// ```
     pub fn car_racing() -> Self {
         Self {
+            target_kl: Some(0.03),
             num_envs: 1,
             num_steps: 2048,
             num_minibatches: 32,

@@ -714,7 +714,7 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
     let mut count = 0.0;
     for epoch in 0..config.update_epochs {
         envs.shuffle(rng);
-        let (mut epoch_kl, mut epoch_mbs) = (0.0, 0.0);
+        let (mut epoch_kl, mut epoch_mbs, mut last_kl) = (0.0, 0.0, 0.0);
         for chunk in envs.chunks(per) {
             let ShardGrads {
                 loss,
@@ -749,21 +749,43 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
             count += 1.0;
             epoch_kl += mb_stats.action_approx_kl;
             epoch_mbs += 1.0;
+            last_kl = mb_stats.action_approx_kl;
         }
         stats.epochs = epoch + 1;
-        if config
-            .target_kl
-            .is_some_and(|target| epoch_kl / epoch_mbs > target)
-        {
+        if kl_stops(config, epoch_kl / epoch_mbs, last_kl) {
             break;
         }
     }
     Ok((model, stats.into_means(count)))
 }
 
+/// Whether the epochs stop after one whose approximate KL passed `config.target_kl`: the
+/// epoch's mean over its minibatches, or its last minibatch's with
+/// `quirks.kl_stop_last_minibatch`.
+fn kl_stops(config: &TrainConfig, epoch_mean: f64, last: f64) -> bool {
+    let kl = if config.quirks.kl_stop_last_minibatch {
+        last
+    } else {
+        epoch_mean
+    };
+    config.target_kl.is_some_and(|target| kl > target)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_kl_stop_reads_the_epoch_mean_or_the_last_minibatch() {
+        let mut config = TrainConfig::car_racing();
+        assert!(!kl_stops(&config, 0.02, 0.05), "the mean is under 0.03");
+        assert!(kl_stops(&config, 0.031, 0.0));
+        config.quirks.kl_stop_last_minibatch = true;
+        assert!(kl_stops(&config, 0.02, 0.05), "the last minibatch is over");
+        assert!(!kl_stops(&config, 0.5, 0.03), "not over: equal");
+        config.target_kl = None;
+        assert!(!kl_stops(&config, 9.0, 9.0));
+    }
 
     #[test]
     fn normalise_gives_mean_zero_and_unit_unbiased_std() {
