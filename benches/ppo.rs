@@ -20,8 +20,9 @@ use gbac::networks::GbacConfig;
 use gbac::ppo::{ProgressMode, TrainConfig, Trainer};
 use support::timed;
 
-/// (env, inference, update) seconds of every measured iteration, per shard count.
-static SPLITS: Mutex<Vec<(usize, [f64; 3])>> = Mutex::new(Vec::new());
+/// (env, inference, update) seconds and the update's average cores of every measured
+/// iteration, per shard count.
+static SPLITS: Mutex<Vec<(usize, [f64; 4])>> = Mutex::new(Vec::new());
 
 /// The update's shard counts measured, back to back in one run: the one-thread update and
 /// the paper settings' default (each minibatch's two sequences on two threads).
@@ -56,10 +57,15 @@ fn main() {
                         let next = trainer.updates_done() + 1;
                         trainer.train_until(next).unwrap();
                         let m = trainer.last_metrics().unwrap();
-                        SPLITS
-                            .lock()
-                            .unwrap()
-                            .push((shards, [m.env_s, m.inference_s, m.update_s]));
+                        SPLITS.lock().unwrap().push((
+                            shards,
+                            [
+                                m.env_s,
+                                m.inference_s,
+                                m.update_s,
+                                m.update_cores.unwrap_or(f64::NAN),
+                            ],
+                        ));
                     })
                 })
             },
@@ -70,12 +76,14 @@ fn main() {
         "\nGBAC 3p x 40, one PPO iteration on {} (8 envs x 128 steps, 4 x 4):",
         gbac::device::CpuBackend::default()
     );
-    println!("| update shards | env-steps/s | env | rollout inference | update |");
-    println!("|---|---|---|---|---|");
+    println!(
+        "| update shards | env-steps/s | env | rollout inference | update | cores in the update |"
+    );
+    println!("|---|---|---|---|---|---|");
     let splits = SPLITS.lock().unwrap();
     for shards in SHARDS {
         let rate = support::rate(&format!("iteration {shards}"), 1024);
-        let mine: Vec<[f64; 3]> = splits
+        let mine: Vec<[f64; 4]> = splits
             .iter()
             .filter(|(s, _)| *s == shards)
             .map(|(_, v)| *v)
@@ -83,14 +91,15 @@ fn main() {
         let mean = |k: usize| mine.iter().map(|s| s[k]).sum::<f64>() / mine.len().max(1) as f64;
         let total = mean(0) + mean(1) + mean(2);
         println!(
-            "| {shards} | {} | {:.1} ms ({:.1}%) | {:.0} ms ({:.1}%) | {:.0} ms ({:.1}%) |",
+            "| {shards} | {} | {:.1} ms ({:.1}%) | {:.0} ms ({:.1}%) | {:.0} ms ({:.1}%) | {:.2} |",
             support::cell(rate),
             1e3 * mean(0),
             100.0 * mean(0) / total,
             1e3 * mean(1),
             100.0 * mean(1) / total,
             1e3 * mean(2),
-            100.0 * mean(2) / total
+            100.0 * mean(2) / total,
+            mean(3)
         );
     }
 }

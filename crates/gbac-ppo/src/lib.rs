@@ -28,6 +28,7 @@
 
 mod checkpoint;
 mod config;
+mod cpu_clock;
 mod error;
 mod gae;
 pub mod grads;

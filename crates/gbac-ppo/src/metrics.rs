@@ -106,6 +106,17 @@ pub struct Metrics {
     /// Seconds spent in the PPO update (all epochs and minibatches).
     #[serde(rename = "perf/update_s")]
     pub update_s: f64,
+    /// The learner's average cores during the update: this process's CPU time (all its
+    /// threads, user and system) over the update's wall time. The environments' worker
+    /// processes are not in it, and in-process environment threads are idle during the
+    /// update. Absent where the platform has no process CPU clock (non-Unix) and in runs
+    /// written before it was recorded.
+    #[serde(
+        rename = "perf/update_cores",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub update_cores: Option<f64>,
     /// When the update finished, in seconds since the Unix epoch (TensorBoard's wall time;
     /// absent in runs written before it was recorded).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -148,6 +159,7 @@ impl Metrics {
             env_s: 0.0,
             inference_s: 0.0,
             update_s: 0.0,
+            update_cores: None,
             wall_time: None,
         }
     }

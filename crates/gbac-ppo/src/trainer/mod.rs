@@ -455,6 +455,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
             .map(|probe| probe(&self.model, &rollout))
             .unwrap_or_default();
         let update_start = Instant::now();
+        let cpu_start = crate::cpu_clock::process_seconds();
         let (model, stats) = ppo_update(
             self.model.clone(),
             &mut self.optimizers,
@@ -470,6 +471,7 @@ impl<A: Agent + Clone, V: VecEnv> Trainer<A, V> {
         metrics.env_s = env_s;
         metrics.inference_s = inference_s;
         metrics.update_s = update_start.elapsed().as_secs_f64();
+        metrics.update_cores = crate::cpu_clock::cores_since(cpu_start, metrics.update_s);
         if !finished.is_empty() {
             let n = finished.len() as f64;
             metrics.episodic_return =
