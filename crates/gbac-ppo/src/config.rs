@@ -106,9 +106,11 @@ pub struct Quirks {
     pub minibatch_mean_location_ratio: bool,
     /// Restart every rollout's first glimpse at the centre instead of carrying the location.
     pub location_reset_each_rollout: bool,
-    /// [`TrainConfig::target_kl`] read from the epoch's last minibatch alone (the paper's
-    /// CarRacing code and CleanRL's), instead of the epoch's mean over its minibatches
-    /// (CarRacing's minibatches are 64 samples: one is a noisy estimate).
+    /// [`TrainConfig::target_kl`] read as the paper's CarRacing code reads it: the epoch's
+    /// last minibatch alone, and its estimator `mean(old - new log-prob)` (CleanRL's
+    /// `old_approx_kl`, which can be negative), instead of the epoch's mean over its
+    /// minibatches of `mean((r - 1) - ln r)` (CarRacing's minibatches are 64 samples: one
+    /// is a noisy estimate).
     #[serde(default)]
     pub kl_stop_last_minibatch: bool,
 }

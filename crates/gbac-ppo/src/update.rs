@@ -181,12 +181,13 @@ fn part_of_mean(t: Tensor<1>, mask: Option<&Mask>, count: usize) -> Tensor<1> {
     t.sum().div_scalar(count.max(1) as f64)
 }
 
-/// Host sums of a ratio's statistics over the samples used: `(r - 1) - ln r` summed, the
-/// clipped ratios counted, and the samples counted. Shards add up; [`Ratios::means`] gives
-/// the approximate KL and the clip fraction.
+/// Host sums of a ratio's statistics over the samples used: `(r - 1) - ln r` summed, `-ln r`
+/// summed, the clipped ratios counted, and the samples counted. Shards add up;
+/// [`Ratios::means`] gives the approximate KL and the clip fraction.
 #[derive(Debug, Clone, Copy, Default)]
 struct Ratios {
     kl_sum: f64,
+    neg_logratio_sum: f64,
     clipped: f64,
     samples: f64,
 }
@@ -194,14 +195,22 @@ struct Ratios {
 impl Ratios {
     fn add(&mut self, other: &Self) {
         self.kl_sum += other.kl_sum;
+        self.neg_logratio_sum += other.neg_logratio_sum;
         self.clipped += other.clipped;
         self.samples += other.samples;
     }
 
-    /// `(approx_kl, clipfrac)` over the samples counted (zeros when there are none).
+    /// `(approx_kl, clipfrac)` over the samples counted (zeros when there are none): the
+    /// approximate KL as CleanRL's `mean((r - 1) - ln r)`, never negative.
     fn means(&self) -> (f64, f64) {
         let n = self.samples.max(1.0);
         (self.kl_sum / n, self.clipped / n)
+    }
+
+    /// The paper's approximate KL, `mean(old - new log-prob) = mean(-ln r)` (CleanRL's
+    /// `old_approx_kl`), which its CarRacing scripts' early stop reads; it can be negative.
+    fn old_approx_kl(&self) -> f64 {
+        self.neg_logratio_sum / self.samples.max(1.0)
     }
 }
 
@@ -221,6 +230,7 @@ fn clipped_surrogate(
         if mask.is_none_or(|m| m.uses(i)) {
             let l = f64::from(l);
             ratios.kl_sum += (l.exp() - 1.0) - l;
+            ratios.neg_logratio_sum -= l;
             ratios.clipped += f64::from(u8::from((l.exp() - 1.0).abs() > clip));
             ratios.samples += 1.0;
         }
@@ -291,6 +301,9 @@ struct MinibatchStats {
     action_entropy: f64,
     loc_entropy: f64,
     action_approx_kl: f64,
+    /// The paper's estimator of the action KL ([`Ratios::old_approx_kl`]), for
+    /// `quirks.kl_stop_last_minibatch`.
+    action_old_approx_kl: f64,
     loc_approx_kl: f64,
     action_clipfrac: f64,
     loc_clipfrac: f64,
@@ -308,6 +321,7 @@ impl From<ShardStats> for MinibatchStats {
             action_entropy: s.action_entropy,
             loc_entropy: s.loc_entropy,
             action_approx_kl,
+            action_old_approx_kl: s.action.old_approx_kl(),
             loc_approx_kl,
             action_clipfrac,
             loc_clipfrac,
@@ -749,7 +763,7 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
             count += 1.0;
             epoch_kl += mb_stats.action_approx_kl;
             epoch_mbs += 1.0;
-            last_kl = mb_stats.action_approx_kl;
+            last_kl = mb_stats.action_old_approx_kl;
         }
         stats.epochs = epoch + 1;
         if kl_stops(config, epoch_kl / epoch_mbs, last_kl) {
@@ -760,8 +774,9 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
 }
 
 /// Whether the epochs stop after one whose approximate KL passed `config.target_kl`: the
-/// epoch's mean over its minibatches, or its last minibatch's with
-/// `quirks.kl_stop_last_minibatch`.
+/// epoch's mean of CleanRL's `(r - 1) - ln r` over its minibatches, or, with
+/// `quirks.kl_stop_last_minibatch`, the paper's `mean(old - new log-prob)` of its last
+/// minibatch (`last`).
 fn kl_stops(config: &TrainConfig, epoch_mean: f64, last: f64) -> bool {
     let kl = if config.quirks.kl_stop_last_minibatch {
         last
@@ -810,6 +825,132 @@ mod tests {
         assert_eq!(clipfrac, 1.0);
         let want_kl = ((0.5f64.exp() - 1.0 - 0.5) + ((-0.5f64).exp() - 1.0 + 0.5)) / 2.0;
         assert!((kl - want_kl).abs() < 1e-6);
+    }
+
+    /// One minibatch of CarRacing's Gaussian policy in PyTorch
+    /// (`scripts/continuous_policy_reference.py`).
+    #[derive(Deserialize)]
+    struct TorchCase {
+        name: String,
+        mean_old: Vec<f32>,
+        log_std_old: Vec<f32>,
+        mean_new: Vec<f32>,
+        log_std_new: Vec<f32>,
+        actions: Vec<f32>,
+        advantages: Vec<f32>,
+        logp_old: Vec<f32>,
+        logp_new: Vec<f32>,
+        entropy_new: Vec<f32>,
+        ratio: Vec<f32>,
+        paper_approx_kl: f64,
+        cleanrl_old_approx_kl: f64,
+        cleanrl_approx_kl: f64,
+        cleanrl_clipfrac: f64,
+        pg_loss: f64,
+    }
+
+    #[derive(Deserialize)]
+    struct TorchFixture {
+        clip_coef: f64,
+        dims: usize,
+        cases: Vec<TorchCase>,
+    }
+
+    /// gbac's Gaussian log-probs, entropy, ratios, clip fraction, both approximate KLs and
+    /// the clipped surrogate on the same minibatches as the paper's CarRacing scripts and
+    /// CleanRL's `ppo_continuous_action.py`, each computed in PyTorch: from the initial
+    /// log-std to a collapsed one, with most samples clipped in the last case.
+    #[test]
+    fn the_continuous_policy_figures_match_pytorchs() {
+        let fixture: TorchFixture = serde_json::from_str(include_str!(
+            "../tests/fixtures/continuous-policy-torch.json"
+        ))
+        .expect("the fixture parses");
+        let device = Device::flex();
+        let close = |got: f64, want: f64, tol: f64, what: &str, case: &str| {
+            assert!(
+                (got - want).abs() <= tol * (1.0 + want.abs()),
+                "{case}: {what} {got} vs PyTorch's {want}"
+            );
+        };
+        for c in &fixture.cases {
+            let n = c.advantages.len();
+            let dist = |mean: &[f32], log_std: &[f32]| {
+                gbac_networks::distributions::DiagGaussian::new(
+                    tensor(mean, &device).reshape([n, fixture.dims]),
+                    tensor(log_std, &device),
+                )
+            };
+            let actions = tensor(&c.actions, &device).reshape([n, fixture.dims]);
+            let old = host(&dist(&c.mean_old, &c.log_std_old).log_prob(actions.clone()));
+            let new_dist = dist(&c.mean_new, &c.log_std_new);
+            let new = host(&new_dist.log_prob(actions));
+            let entropy = host(&new_dist.entropy());
+            for i in 0..n {
+                let name = c.name.as_str();
+                close(
+                    old[i].into(),
+                    c.logp_old[i].into(),
+                    1e-5,
+                    "old log-prob",
+                    name,
+                );
+                close(
+                    new[i].into(),
+                    c.logp_new[i].into(),
+                    1e-5,
+                    "new log-prob",
+                    name,
+                );
+                close(
+                    entropy[i].into(),
+                    c.entropy_new[i].into(),
+                    1e-6,
+                    "entropy",
+                    name,
+                );
+                let ratio = f64::from(new[i] - old[i]).exp();
+                close(ratio, c.ratio[i].into(), 1e-4, "ratio", name);
+            }
+            let logratio = tensor(&new, &device).sub(tensor(&old, &device));
+            let adv = tensor(&normalise(&c.advantages), &device);
+            let (loss, ratios) = clipped_surrogate(logratio, &adv, fixture.clip_coef, None, n);
+            let (kl, clipfrac) = ratios.means();
+            close(kl, c.cleanrl_approx_kl, 1e-4, "approx KL", &c.name);
+            close(
+                ratios.old_approx_kl(),
+                c.cleanrl_old_approx_kl,
+                1e-4,
+                "old approx KL",
+                &c.name,
+            );
+            close(
+                ratios.old_approx_kl(),
+                c.paper_approx_kl,
+                1e-4,
+                "the paper's KL",
+                &c.name,
+            );
+            // A ratio within float rounding of the clip bound may count on either side.
+            assert!(
+                (clipfrac - c.cleanrl_clipfrac).abs() <= 1.0 / n as f64 + 1e-12,
+                "{}: clip fraction {clipfrac} vs PyTorch's {}",
+                c.name,
+                c.cleanrl_clipfrac
+            );
+            close(
+                loss.into_scalar::<f32>().into(),
+                c.pg_loss,
+                1e-4,
+                "surrogate",
+                &c.name,
+            );
+        }
+        let last = fixture.cases.last().expect("cases");
+        assert!(
+            last.cleanrl_clipfrac > 0.5,
+            "the last case is mostly clipped"
+        );
     }
 
     #[test]
