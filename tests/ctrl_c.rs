@@ -331,10 +331,10 @@ fn ctrl_c_on_car_racing_resumes_exactly_on_both_backends() {
     }
 }
 
-/// envpool cannot save its Atari games (their resume restarts them), but a Ctrl-C stops it as
-/// cleanly: exit 130, a checkpoint, no traceback.
+/// envpool's Atari games cannot clone their state either; the worker replays them from
+/// their last seeded reset, so a stopped envpool Pong run resumes as exactly as gymnasium's.
 #[test]
-fn ctrl_c_on_envpool_pong_stops_cleanly() {
+fn ctrl_c_on_envpool_pong_stops_cleanly_and_resumes_exactly() {
     let Some(python) = python(Backend::Envpool) else {
         return;
     };
@@ -342,7 +342,16 @@ fn ctrl_c_on_envpool_pong_stops_cleanly() {
     let stopped = dir.path().join("stopped");
     let args = pong_args(&stopped, "envpool");
     let (code, text) = ctrl_c_after_two_updates(&python, Game::Pong, &stopped, &args, 1);
-    check_clean_stop(&stopped, code, &text, 16);
+    let ckpt = check_clean_stop(&stopped, code, &text, 16);
+    assert!(
+        !ckpt.env_state.is_empty(),
+        "the games' state was not saved:\n{text}"
+    );
+    assert_eq!(
+        ckpt.meta.env_statistics, None,
+        "kept once, in the games' state"
+    );
+    resume_equals_straight(Game::Pong, dir.path(), &args, |d| pong_args(d, "envpool"));
 }
 
 /// A second Ctrl-C stops at once, without waiting for the update; the last checkpoint

@@ -373,25 +373,33 @@ class EnvpoolCarRacing(EnvpoolGame, ContinuousGame):
 
 class Replayed(Game):
     """Exact save and restore for a game that cannot clone its state (Box2D CarRacing on
-    gymnasium and on envpool): its state is the seed of its last reset and the actions since.
+    gymnasium and on envpool, envpool's Atari games): its state is the seed of its last
+    seeded reset and the actions since.
 
-    Every reset is seeded: a reset asked with a seed takes it, and starts a stream of seeds
-    drawn from it; a reset asked without one (after an episode ends) takes the stream's next
-    seed. `save` keeps the reset's seed, the stream's state, the actions since the reset and
-    a hash of the last frame; `load` resets the game with that seed, plays the actions again
-    and checks the frame against the hash, so a game that does not repeat itself is named,
-    not resumed wrong. Saving costs nothing while playing (the actions are kept as they
-    come); loading replays at most one episode."""
+    Resets are seeded from a stream: a reset asked with a seed takes it, and starts a stream
+    of seeds drawn from it; a reset asked without one (after an episode ends) takes the
+    stream's next seed, unless fewer than `replay_steps` actions were played since the last
+    seeded reset: then the game resets unseeded, going on with its own generator, as a game
+    that is never reseeded does (envpool rebuilds its instance for a seed, ~0.3 s). Which
+    resets are seeded depends only on the steps played, so a run gives the same games
+    whenever it is saved. `save` keeps the seeded reset's seed, the stream's state, the
+    actions of every episode since and a hash of the last frame; `load` resets the game with
+    that seed, plays the episodes again (unseeded resets between them) and checks the frame
+    against the hash, so a game that does not repeat itself is named, not resumed wrong.
+    Saving costs nothing while playing (the actions are kept as they come); loading replays
+    at most `replay_steps` actions and one episode."""
 
-    def __init__(self, game):
+    def __init__(self, game, replay_steps=0):
         self.game = game
+        self.replay_steps = int(replay_steps)
         self.layout = game.layout
         self.shape = game.shape
         self.action = game.action
         self.meanings = game.meanings
         self.stream = None
         self.reset_seed = None
-        self.actions = []
+        # The actions of each episode since the seeded reset, the last one under way.
+        self.episodes = [[]]
         self.frame = None
 
     def _keep(self, frame):
@@ -399,7 +407,15 @@ class Replayed(Game):
             self.frame = np.empty_like(frame)
         np.copyto(self.frame, frame)
 
+    def _played(self):
+        return sum(len(e) for e in self.episodes)
+
     def reset(self, seed):
+        if seed is None and self.stream is not None and self._played() < self.replay_steps:
+            self.episodes.append([])
+            frame, lives = self.game.reset(None)
+            self._keep(frame)
+            return frame, lives
         if seed is not None:
             self.stream = np.random.default_rng(int(seed))
             self.reset_seed = int(seed)
@@ -408,16 +424,16 @@ class Replayed(Game):
                 # Never seeded: a fresh stream (still saved, so the replay is exact).
                 self.stream = np.random.default_rng()
             self.reset_seed = int(self.stream.integers(0, 2**31))
-        self.actions = []
+        self.episodes = [[]]
         frame, lives = self.game.reset(self.reset_seed)
         self._keep(frame)
         return frame, lives
 
     def step(self, action):
         if "discrete" in self.action:
-            self.actions.append(int(action))
+            self.episodes[-1].append(int(action))
         else:
-            self.actions.append(np.array(action, dtype="<f4", copy=True))
+            self.episodes[-1].append(np.array(action, dtype="<f4", copy=True))
         out = self.game.step(action)
         self._keep(out[0])
         return out
@@ -428,25 +444,25 @@ class Replayed(Game):
 
         return hashlib.blake2b(np.ascontiguousarray(frame).data, digest_size=16).hexdigest()
 
+    def _bytes_of(self, actions):
+        # One array of bytes an episode: the same game gives the same bytes, whatever history
+        # (a load, a pickle round trip) its action objects have.
+        if "discrete" in self.action:
+            return np.asarray(actions, dtype="<i8").tobytes()
+        dim = len(self.action["low"])
+        return np.asarray(actions, dtype="<f4").reshape(len(actions), dim).tobytes()
+
     def save(self):
         import pickle
 
         if self.reset_seed is None:
             raise WorkerError("a game that was never reset has no state to save")
-        # The actions as one array of bytes: the same game gives the same bytes, whatever
-        # history (a load, a pickle round trip) its action objects have.
-        if "discrete" in self.action:
-            actions = np.asarray(self.actions, dtype="<i8").tobytes()
-        else:
-            dim = len(self.action["low"])
-            actions = np.asarray(self.actions, dtype="<f4").reshape(len(self.actions), dim)
-            actions = actions.tobytes()
         return pickle.dumps(
             {
-                "replay": 1,
+                "replay": 2,
                 "reset_seed": self.reset_seed,
                 "stream": self.stream.bit_generator.state,
-                "actions": actions,
+                "episodes": [self._bytes_of(e) for e in self.episodes],
                 "frame": self._hash(self.frame),
             }
         )
@@ -461,23 +477,36 @@ class Replayed(Game):
         import pickle
 
         saved = pickle.loads(state)
-        if not isinstance(saved, dict) or saved.get("replay") != 1:
+        if not isinstance(saved, dict) or saved.get("replay") not in (1, 2):
             raise WorkerError(f"not a saved {type(self.game).__name__} replay")
-        actions = self._actions_of(saved["actions"])
+        # Version 1 held one episode's actions.
+        raw = saved["episodes"] if saved["replay"] == 2 else [saved["actions"]]
+        episodes = [self._actions_of(data) for data in raw]
         frame, _ = self.game.reset(saved["reset_seed"])
-        for action in actions:
-            frame = self.game.step(action)[0]
+        for i, actions in enumerate(episodes):
+            if i > 0:
+                frame, _ = self.game.reset(None)
+            for action in actions:
+                frame = self.game.step(action)[0]
         if self._hash(frame) != saved["frame"]:
+            played = sum(len(e) for e in episodes)
             raise WorkerError(
                 f"{type(self.game).__name__}: resetting with seed {saved['reset_seed']} and "
-                f"playing its {len(actions)} actions again did not give the saved "
-                f"frame: this game does not repeat itself, so it cannot be resumed exactly"
+                f"playing its {played} actions ({len(episodes)} episodes) again did not give "
+                f"the saved frame: this game does not repeat itself, so it cannot be resumed "
+                f"exactly"
             )
         self._keep(frame)
         self.stream = np.random.default_rng()
         self.stream.bit_generator.state = saved["stream"]
         self.reset_seed = saved["reset_seed"]
-        self.actions = actions
+        self.episodes = episodes
+
+
+# envpool's Atari games are reseeded (their instance rebuilt) at the first episode end after
+# this many steps since the last seeded reset: the rebuild (~0.3 s) then costs a few percent
+# of the stepping, and a load replays at most this many steps and one episode (0.7 ms each).
+ENVPOOL_ATARI_REPLAY_STEPS = 10_000
 
 
 def make_game(config):
@@ -501,7 +530,10 @@ def make_game(config):
                 f"`{sys.executable} -m pip install envpool`"
             ) from None
         if kind == "atari":
-            return EnvpoolAtari(env_id, noop_max, skip, kwargs)
+            return Replayed(
+                EnvpoolAtari(env_id, noop_max, skip, kwargs),
+                replay_steps=int(config.get("replay_steps", ENVPOOL_ATARI_REPLAY_STEPS)),
+            )
         if kind == "car_racing":
             return Replayed(EnvpoolCarRacing(env_id, skip, kwargs))
     raise WorkerError(f"unknown backend '{backend}' or game kind '{kind}'")

@@ -113,7 +113,9 @@ class ReferenceAtariTest(unittest.TestCase):
 
 class SeededGame(w.Game):
     """A raw continuous game whose frames follow from its reset seed and its actions (or,
-    with `fixed=False`, from a generator of its own that no seed reaches); ends at step 5."""
+    with `fixed=False`, from a generator of its own that no seed reaches); ends at step 5.
+    An unseeded reset goes on with the generator of the last seeded one, as envpool's games
+    do."""
 
     layout = "hwc"
     shape = (2, 2, 3)
@@ -127,7 +129,13 @@ class SeededGame(w.Game):
 
     def reset(self, seed):
         self.resets.append(seed)
-        self.value = seed % 251 if self.fixed else int(self.own.integers(251))
+        if not self.fixed:
+            self.value = int(self.own.integers(251))
+        elif seed is None:
+            self.value = int(self.rng.integers(251))
+        else:
+            self.rng = np.random.default_rng(seed)
+            self.value = seed % 251
         self.t = 0
         return np.full(self.shape, self.value, np.uint8), -1
 
@@ -162,6 +170,51 @@ class ReplayedTest(unittest.TestCase):
         c = w.Replayed(SeededGame())
         c.load(a.save())
         np.testing.assert_array_equal(a.step(acts[6])[0], c.step(acts[6])[0])
+
+    def test_games_reseed_after_replay_steps_and_replay_their_unseeded_resets(self):
+        # Episodes of 5 steps; a seeded reset once 8 steps were played since the last one.
+        a = w.Replayed(SeededGame(), replay_steps=8)
+        never_saved = w.Replayed(SeededGame(), replay_steps=8)
+        acts = [np.array([((t * 3) % 7 - 3) / 3], np.float32) for t in range(12)]
+        for g in (a, never_saved):
+            g.reset(7)
+            for x in acts[:5]:
+                g.step(x)
+            g.reset(None)
+        self.assertEqual(a.game.resets, [7, None], "5 < 8 steps: the game's own generator")
+        for x in acts[5:8]:
+            a.step(x)
+            never_saved.step(x)
+        state = a.save()
+        b = w.Replayed(SeededGame(), replay_steps=8)
+        b.reset(123)
+        b.load(state)
+        self.assertEqual(b.game.resets, [123, 7, None], "both episodes replayed")
+        for x in acts[8:10]:
+            frames = [g.step(x)[0].copy() for g in (a, b, never_saved)]
+            np.testing.assert_array_equal(frames[0], frames[1])
+            np.testing.assert_array_equal(frames[0], frames[2])
+        # 10 >= 8 steps since the seeded reset: the next reset takes the stream's next seed.
+        firsts = [g.reset(None)[0].tolist() for g in (a, b, never_saved)]
+        self.assertEqual(firsts[0], firsts[1])
+        self.assertEqual(firsts[0], firsts[2], "saving does not change the games")
+        self.assertNotIn(a.game.resets[-1], (None, 7))
+        self.assertEqual(a.game.resets[-1], b.game.resets[-1])
+
+    def test_a_version_1_replay_still_loads(self):
+        import pickle
+
+        a = w.Replayed(SeededGame())
+        a.reset(7)
+        for x in (0.1, -0.5):
+            a.step(np.array([x], np.float32))
+        saved = pickle.loads(a.save())
+        old = {k: v for k, v in saved.items() if k != "episodes"}
+        old.update(replay=1, actions=saved["episodes"][0])
+        b = w.Replayed(SeededGame())
+        b.load(pickle.dumps(old))
+        x = np.array([0.3], np.float32)
+        np.testing.assert_array_equal(a.step(x)[0], b.step(x)[0])
 
     def test_a_game_that_does_not_repeat_itself_is_named(self):
         a = w.Replayed(SeededGame(fixed=False))

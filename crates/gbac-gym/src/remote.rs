@@ -41,8 +41,8 @@ impl std::fmt::Debug for RemoteEnv {
 
 impl RemoteEnv {
     /// The game's saved state (as [`Env::save_state`]), with a failure to save it (a dead or
-    /// stuck worker, a Python error) as an error instead of `None`; `Ok(None)` for games
-    /// that cannot be saved (Box2D, envpool).
+    /// stuck worker, a Python error) as an error instead of `None`; `Ok(None)` for a game
+    /// the worker cannot save.
     ///
     /// # Errors
     /// The worker's failure, naming it.
@@ -168,10 +168,10 @@ impl Env for RemoteEnv {
     }
 
     /// gymnasium's Atari games: the emulator with its RNG, the no-op generator and the
-    /// episode counters (ALE's `cloneState`); CarRacing (Box2D, on gymnasium or envpool):
-    /// the seed of its last reset, the stream its next reset seeds come from and the actions
-    /// since, which a load plays again and checks against a hash of the last frame; `None`
-    /// for envpool's Atari games. A
+    /// episode counters (ALE's `cloneState`); CarRacing (Box2D, on gymnasium or envpool) and
+    /// envpool's Atari games: the seed of their last seeded reset, the stream the next seeds
+    /// come from and the actions of every episode since, which a load plays again and
+    /// checks against a hash of the last frame. A
     /// failure while saving ([`RemoteEnv::try_save_state`]) is printed and gives `None`: the
     /// checkpoint then holds no env state and its resume restarts the games, and says so.
     fn save_state(&self) -> Option<Vec<u8>> {

@@ -263,8 +263,9 @@ impl VecEnv for GymVecEnv {
         self.inner.observations()
     }
 
-    /// Every game's state (gymnasium's Atari games can; CarRacing and envpool cannot, and
-    /// then this is `None`) with the Rust wrappers' and the current frames.
+    /// Every game's state (gymnasium's Atari games by ALE's saved state; CarRacing and
+    /// envpool's games by replay from their last seeded reset; `None` when a game could not
+    /// be saved) with the Rust wrappers' and the current frames.
     fn save_state(&self) -> Option<Vec<u8>> {
         self.inner.save_state()
     }

@@ -41,7 +41,8 @@ pub(crate) struct GameSpec {
     pub shape: Vec<usize>,
     pub action: ActionJson,
     pub meanings: Vec<String>,
-    /// Whether the game's state can be saved (gymnasium's Atari games).
+    /// Whether the game's state can be saved (every game the worker hosts: by ALE's saved
+    /// state or by replay).
     #[serde(default)]
     pub savable: bool,
 }

@@ -86,6 +86,22 @@ fn envpool_car_racing_batches_save_and_restore_exactly_by_replay() {
     common::saved_batch_steps_on_like_the_original(&config, &common::car_actions(2), 245, 10);
 }
 
+/// envpool's Atari games are restored by replay from their last seeded reset: saved after
+/// each env has finished games (so the replay crosses the unseeded resets between them),
+/// a batch steps on frame for frame through another game's end.
+#[test]
+fn envpool_pong_batches_save_and_restore_exactly_by_replay() {
+    let Some(py) = common::python(Backend::Envpool) else {
+        return;
+    };
+    let config = GymConfig::atari("PongNoFrameskip-v4")
+        .with_backend(Backend::Envpool)
+        .with_python(py.executable())
+        .with_num_envs(2);
+    let actions = |t: usize| Actions::Discrete(vec![(t / 5) % 6, (t / 3 + 2) % 6]);
+    common::saved_batch_steps_on_like_the_original(&config, &actions, 1400, 800);
+}
+
 #[test]
 fn envpool_unknown_ids_name_close_matches() {
     let Some(py) = common::python(Backend::Envpool) else {
