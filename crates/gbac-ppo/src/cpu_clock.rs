@@ -2,28 +2,14 @@
 //! ([`Metrics::update_cores`](crate::Metrics::update_cores)).
 
 /// CPU seconds this process's threads have run (user and system), or `None` where the
-/// platform has no process CPU clock (one without `CLOCK_PROCESS_CPUTIME_ID`).
+/// platform is not one where it is read (Linux, Android, Apple's: `CLOCK_PROCESS_CPUTIME_ID`).
 pub(crate) fn process_seconds() -> Option<f64> {
-    #[cfg(any(
-        target_os = "linux",
-        target_os = "android",
-        target_vendor = "apple",
-        target_os = "freebsd",
-        target_os = "openbsd",
-        target_os = "dragonfly"
-    ))]
+    #[cfg(any(target_os = "linux", target_os = "android", target_vendor = "apple"))]
     {
         let t = rustix::time::clock_gettime(rustix::time::ClockId::ProcessCPUTime);
         Some(t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9)
     }
-    #[cfg(not(any(
-        target_os = "linux",
-        target_os = "android",
-        target_vendor = "apple",
-        target_os = "freebsd",
-        target_os = "openbsd",
-        target_os = "dragonfly"
-    )))]
+    #[cfg(not(any(target_os = "linux", target_os = "android", target_vendor = "apple")))]
     {
         None
     }
