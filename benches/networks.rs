@@ -224,29 +224,9 @@ fn bench_gbac_parts(c: &mut Criterion, suffix: &str) {
     group.finish();
 }
 
-/// Forward multiply-adds of one sample, from the model's layer table: a layer with a
-/// `[C, H, W]` output applies each weight at every output position, any other layer once
-/// (bias terms count as weights: within ~1%). Also the first layer's share, whose input
-/// gradient the backward skips.
-fn forward_macs<A: Agent>(model: &A) -> (f64, f64) {
-    let rows = model.summary().rows;
-    let first = rows.iter().find(|r| r.params > 0).map_or(0.0, layer_macs);
-    (rows.iter().map(layer_macs).sum(), first)
-}
-
-/// One layer's forward multiply-adds per sample (see [`forward_macs`]).
-fn layer_macs(r: &gbac::networks::SummaryRow) -> f64 {
-    match r.output.as_slice() {
-        [_, h, w] => (r.params * h * w) as f64,
-        _ => r.params as f64,
-    }
-}
-
-/// FLOPs of a minibatch's forward and backward: 2 per multiply-add; the backward does each
-/// layer's weight gradient and every input gradient but the first layer's.
+/// FLOPs of a minibatch's forward and backward (see [`support::fwd_bwd_flops`]).
 fn fwd_bwd_flops<A: Agent>(model: &A) -> f64 {
-    let (macs, first) = forward_macs(model);
-    2.0 * (3.0 * macs - first) * (MB_ENVS * MB_STEPS) as f64
+    support::fwd_bwd_flops(model, MB_ENVS * MB_STEPS)
 }
 
 /// The roof: burn-flex's own fp32 matmul (the `gemm` crate, on rayon's threads) on large
@@ -382,7 +362,7 @@ fn main() {
     let row_macs = |layer: &str| {
         rows.iter()
             .find(|r| r.layer == layer)
-            .map_or(0.0, layer_macs)
+            .map_or(0.0, support::layer_macs)
     };
     let samples = (MB_ENVS * MB_STEPS) as f64;
     let cnn_gflop = 2.0

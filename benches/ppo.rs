@@ -30,6 +30,9 @@ const SHARDS: [usize; 2] = [1, 2];
 
 fn main() {
     let device = default_device().autodiff();
+    let threads = gbac_gemm::pool::threads();
+    let peak = gbac_gemm::peak::fma_peak(threads).unwrap_or(f64::NAN);
+    let mut update_flops = 0.0;
     let mut c = support::criterion()
         .sample_size(10)
         .warm_up_time(std::time::Duration::from_secs(1));
@@ -46,6 +49,8 @@ fn main() {
             ..TrainConfig::atari()
         };
         let model = GbacConfig::atari(3).init(&device).unwrap();
+        // Every sample forward and backward once per epoch.
+        update_flops = support::fwd_bwd_flops(&model, config.update_epochs * config.batch_size());
         let mut trainer = Trainer::new(model, envs, config)
             .unwrap()
             .with_progress(ProgressMode::Silent);
@@ -100,6 +105,24 @@ fn main() {
             1e3 * mean(2),
             100.0 * mean(2) / total,
             mean(3)
+        );
+    }
+    println!(
+        "\nThe update's forward and backward passes: {:.1} GFLOP an iteration; FMA peak \
+         ({threads} threads, measured before the iterations) {peak:.0} GFLOP/s",
+        update_flops / 1e9
+    );
+    for shards in SHARDS {
+        let mine: Vec<f64> = splits
+            .iter()
+            .filter(|(s, _)| *s == shards)
+            .map(|(_, v)| v[2])
+            .collect();
+        let update_s = mine.iter().sum::<f64>() / mine.len().max(1) as f64;
+        let rate = update_flops / update_s / 1e9;
+        println!(
+            "{shards} shard(s): the update at {rate:.0} GFLOP/s, {:.0}% of the FMA peak",
+            100.0 * rate / peak
         );
     }
 }

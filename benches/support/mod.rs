@@ -56,3 +56,28 @@ pub fn criterion() -> criterion::Criterion {
         .sample_size(20)
         .configure_from_args()
 }
+
+/// Forward multiply-adds of one sample, from the model's layer table: a layer with a
+/// `[C, H, W]` output applies each weight at every output position, any other layer once
+/// (bias terms count as weights: within ~1%). Also the first layer's share, whose input
+/// gradient the backward skips.
+pub fn forward_macs<A: gbac::networks::Agent>(model: &A) -> (f64, f64) {
+    let rows = model.summary().rows;
+    let first = rows.iter().find(|r| r.params > 0).map_or(0.0, layer_macs);
+    (rows.iter().map(layer_macs).sum(), first)
+}
+
+/// One layer's forward multiply-adds per sample (see [`forward_macs`]).
+pub fn layer_macs(r: &gbac::networks::SummaryRow) -> f64 {
+    match r.output.as_slice() {
+        [_, h, w] => (r.params * h * w) as f64,
+        _ => r.params as f64,
+    }
+}
+
+/// FLOPs of the forward and backward of `samples` samples: 2 per multiply-add; the backward
+/// does each layer's weight gradient and every input gradient but the first layer's.
+pub fn fwd_bwd_flops<A: gbac::networks::Agent>(model: &A, samples: usize) -> f64 {
+    let (macs, first) = forward_macs(model);
+    2.0 * (3.0 * macs - first) * samples as f64
+}
