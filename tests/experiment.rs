@@ -171,6 +171,8 @@ fn flags_override_the_games_defaults() {
             .quirks
             .kl_stop_last_minibatch
     );
+    assert!(!car(&[]).quirks.steps_as_sequence);
+    assert!(car(&["--quirk-steps-as-sequence"]).quirks.steps_as_sequence);
     assert!(Cli::try_parse_from(["car_racing", "--no-target-kl", "--target-kl", "0.1"]).is_err());
     // Every setting survives the trip a parallel seed or a Slurm task takes: flags ->
     // experiment -> file -> the child's `--experiment`.

@@ -275,10 +275,14 @@ pub struct RunArgs {
     /// The paper code's quirk: detach the location LSTM's output before the locator.
     #[arg(long)]
     pub quirk_detach_locator: bool,
-    /// The paper code's (and CleanRL's) early stop: --target-kl read from each epoch's last
-    /// minibatch alone, not the epoch's mean.
+    /// The paper's CarRacing code's early stop: --target-kl read from each epoch's last
+    /// minibatch alone, as its mean(old - new log-prob), not the epoch's mean.
     #[arg(long)]
     pub quirk_kl_last_minibatch: bool,
+    /// The paper's CarRacing code's minibatches (one env): shuffled steps fed through the
+    /// recurrences as one sequence from the rollout's initial state.
+    #[arg(long)]
+    pub quirk_steps_as_sequence: bool,
 }
 
 fn parse_backend(s: &str) -> std::result::Result<Backend, String> {
@@ -423,6 +427,7 @@ impl RunArgs {
         t.quirks.minibatch_mean_location_ratio |= self.quirk_minibatch_location_ratio;
         t.quirks.location_reset_each_rollout |= self.quirk_location_reset;
         t.quirks.kl_stop_last_minibatch |= self.quirk_kl_last_minibatch;
+        t.quirks.steps_as_sequence |= self.quirk_steps_as_sequence;
         exp.detach_locator_input |= self.quirk_detach_locator;
         exp.learn_location_sigma =
             (exp.learn_location_sigma || self.learn_location_sigma) && !self.fixed_location_sigma;

@@ -97,7 +97,7 @@ fn one() -> usize {
 
 /// The paper code's behaviours that gbac does not follow by default, each reproducible.
 ///
-/// The third, the detached locator input, belongs to the network:
+/// One more, the detached locator input, belongs to the network:
 /// `GbacConfig::with_detach_locator_input(true)`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -113,6 +113,14 @@ pub struct Quirks {
     /// is a noisy estimate).
     #[serde(default)]
     pub kl_stop_last_minibatch: bool,
+    /// Minibatches as the paper's CarRacing scripts make them (one env): each epoch shuffles
+    /// the rollout's steps, and each minibatch's steps, in that shuffled order, are fed
+    /// through the recurrences as *one* sequence from the rollout's initial state
+    /// ([`Rollout::steps_as_sequence`](crate::Rollout::steps_as_sequence)), so a step's
+    /// recurrent state in the update is not the one it acted with. gbac's default replays
+    /// consecutive steps from their stored states.
+    #[serde(default)]
+    pub steps_as_sequence: bool,
 }
 
 impl TrainConfig {
@@ -277,6 +285,13 @@ impl TrainConfig {
                  sequences), or num_minibatches a multiple of num_envs with num_steps ({}) divisible \
                  by their ratio (each env's rollout cut into equal sequences)",
                 self.num_envs, self.num_minibatches, self.num_steps
+            ));
+        }
+        if self.quirks.steps_as_sequence && self.num_envs != 1 {
+            return bad(format!(
+                "quirks.steps_as_sequence (the paper's CarRacing minibatches of shuffled steps) \
+                 needs one env, as the paper's scripts assert; num_envs is {}",
+                self.num_envs
             ));
         }
         if self.act_parts > self.num_envs {

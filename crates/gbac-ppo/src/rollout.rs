@@ -251,6 +251,60 @@ impl Rollout {
     }
 }
 
+impl Rollout {
+    /// The paper's CarRacing minibatch (`quirks.steps_as_sequence`): the one env's steps
+    /// `steps`, in the order given (shuffled by the caller), as *one* sequence replayed from
+    /// the rollout's initial recurrent state with the steps' own start flags, as the paper's
+    /// CarRacing scripts feed a minibatch of shuffled steps through their LSTMs.
+    ///
+    /// # Panics
+    /// If the rollout has more than one env or a step is out of range.
+    pub fn steps_as_sequence(&self, steps: &[usize]) -> Minibatch {
+        assert_eq!(
+            self.num_envs, 1,
+            "steps as one sequence need a one-env rollout"
+        );
+        assert!(
+            steps.iter().all(|&s| s < self.num_steps),
+            "step out of range"
+        );
+        // Each step a sequence of length 1, in order: the same values as one time-major
+        // sequence of those steps.
+        let pairs: Vec<(usize, usize)> = steps.iter().map(|&s| (s, 0)).collect();
+        let actions = match &self.actions {
+            Actions::Discrete(a) => Actions::Discrete(gather(a, 1, 1, 1, &pairs)),
+            Actions::Continuous { dim, values } => Actions::Continuous {
+                dim: *dim,
+                values: gather(values, 1, *dim, 1, &pairs),
+            },
+        };
+        Minibatch {
+            envs: vec![0],
+            frames: gather(&self.frames, 1, self.frame_len, 1, &pairs),
+            frames_f32: gather(&self.frames_f32, 1, self.frame_len, 1, &pairs),
+            starts: gather(&self.starts, 1, 1, 1, &pairs),
+            actions,
+            glimpse_locations: gather(&self.glimpse_locations, 1, 1, 1, &pairs),
+            locations: gather(&self.locations, 1, 1, 1, &pairs),
+            initial_state: self.initial_state.clone(),
+            log_probs: gather(&self.log_probs, 1, 1, 1, &pairs),
+            location_log_probs: gather(&self.location_log_probs, 1, 1, 1, &pairs),
+            location_mask: if self.locations.is_empty() {
+                Vec::new()
+            } else {
+                steps
+                    .iter()
+                    .map(|&s| if self.next_start(s, 0) { 0.0 } else { 1.0 })
+                    .collect()
+            },
+            values: gather(&self.values, 1, 1, 1, &pairs),
+            advantages: gather(&self.advantages, 1, 1, 1, &pairs),
+            returns: gather(&self.returns, 1, 1, 1, &pairs),
+            num_steps: steps.len(),
+        }
+    }
+}
+
 impl Minibatch {
     /// The batch the agent evaluates.
     pub fn batch(&self) -> SequenceBatch<'_> {

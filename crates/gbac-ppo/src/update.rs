@@ -565,11 +565,17 @@ fn minibatch_grads<A: Agent>(
     config: &TrainConfig,
     device: &Device,
 ) -> Result<ShardGrads, PpoError> {
-    let shards = shards_for(seqs.len(), config);
-    let parts: Vec<Minibatch> = split(seqs, shards)
-        .into_iter()
-        .map(|part| rollout.minibatch(part))
-        .collect();
+    let (shards, parts): (usize, Vec<Minibatch>) = if config.quirks.steps_as_sequence {
+        // `seqs` are steps here, and one sequence cannot be split.
+        (1, vec![rollout.steps_as_sequence(seqs)])
+    } else {
+        let shards = shards_for(seqs.len(), config);
+        let parts = split(seqs, shards)
+            .into_iter()
+            .map(|part| rollout.minibatch(part))
+            .collect();
+        (shards, parts)
+    };
     let all_adv: Vec<f32> = parts
         .iter()
         .flat_map(|mb| mb.advantages.iter().copied())
@@ -722,8 +728,17 @@ pub fn ppo_update<A: Agent, R: Rng + ?Sized>(
         what,
         value,
     };
-    let mut envs: Vec<usize> = (0..rollout.num_sequences()).collect();
-    let per = config.sequences_per_minibatch();
+    // What a minibatch is cut from: the rollout's sequences, or with
+    // `quirks.steps_as_sequence` its steps (the paper's CarRacing minibatches).
+    let (mut envs, per): (Vec<usize>, usize) = if config.quirks.steps_as_sequence {
+        let steps = rollout.num_steps;
+        ((0..steps).collect(), steps / config.num_minibatches.max(1))
+    } else {
+        (
+            (0..rollout.num_sequences()).collect(),
+            config.sequences_per_minibatch(),
+        )
+    };
     let mut stats = UpdateStats::default();
     let mut count = 0.0;
     for epoch in 0..config.update_epochs {

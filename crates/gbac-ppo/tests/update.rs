@@ -218,6 +218,59 @@ fn chunked_sequences_replay_from_their_own_start_state() {
     assert!(v > 1e-4, "the stored state matters: gap {v}");
 }
 
+/// The paper's CarRacing minibatches (`quirks.steps_as_sequence`): shuffled steps of the one
+/// env as one sequence from the rollout's initial state. In their own order from the first
+/// step they are the rollout again and replay its log-probs and values; shuffled, they carry
+/// the steps' stored figures but replay other values (the state each step meets is not the
+/// one it acted with); an update on them runs, one env only.
+#[test]
+fn the_papers_shuffled_step_minibatches_are_an_option() {
+    let device = Device::flex();
+    let model = model(&device);
+    let r = rollout_in_chunks(&model, 1, 16, 2);
+    let host = |t: burn::tensor::Tensor<1>| t.to_data().try_to_vec::<f32>().unwrap();
+    let gaps = |steps: &[usize]| {
+        let mb = r.steps_as_sequence(steps);
+        let want: Vec<f32> = steps.iter().map(|&s| r.values[s]).collect();
+        assert_eq!(mb.values, want, "the steps' stored values, in order");
+        let lps: Vec<f32> = steps.iter().map(|&s| r.log_probs[s]).collect();
+        assert_eq!(mb.log_probs, lps);
+        let eval = model.valid().evaluate(&mb.batch()).unwrap();
+        host(eval.values)
+            .iter()
+            .zip(&mb.values)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    };
+    let in_order: Vec<usize> = (0..16).collect();
+    assert!(gaps(&in_order) < 2e-5, "the rollout itself replays");
+    assert!(
+        gaps(&[9, 2, 14, 5, 11, 0]) > 1e-4,
+        "shuffled steps meet other states"
+    );
+
+    let device = Device::flex().autodiff();
+    let m = self::model(&device);
+    let r = rollout_in_chunks(&m, 1, 16, 2);
+    let mut cfg = TrainConfig {
+        num_envs: 1,
+        ..config()
+    };
+    cfg.quirks.steps_as_sequence = true;
+    cfg.validate().unwrap();
+    let mut opt = Optimizers::new(&m, &cfg);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+    let (next, stats) = ppo_update(m.clone(), &mut opt, &r, &cfg, 1.0, 1, &mut rng).unwrap();
+    assert_eq!(stats.epochs, 4);
+    assert_ne!(parameters(&next), parameters(&m));
+    cfg.num_envs = 4;
+    let err = cfg.validate().unwrap_err().to_string();
+    assert!(
+        err.contains("needs one env") && err.contains("num_envs is 4"),
+        "{err}"
+    );
+}
+
 /// The location chosen on an episode's last step is never glimpsed (the next frame starts an
 /// episode and is glimpsed at the centre): it leaves the location loss, and a rollout of only
 /// such steps leaves the location network as it was while the action policy still learns.
