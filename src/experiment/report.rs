@@ -109,6 +109,45 @@ pub fn moving_average(episodes: &[EpisodeRecord]) -> Vec<(f64, f64)> {
     out
 }
 
+/// Returns against environment steps on `root`: the caption `(title, size)`, x from 0 to
+/// `x_max`, y over `[y_min, y_max]` padded by 5% (at least 0.5; `[-1, 1]` when there is no
+/// value), the mesh labelled `y_desc`. The learning curves and the report's curves share it.
+pub(super) fn return_chart<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    out: &Path,
+    (title, size): (&str, u32),
+    x_max: f64,
+    (mut y_min, mut y_max): (f64, f64),
+    y_desc: &str,
+) -> Result<
+    ChartContext<
+        'a,
+        BitMapBackend<'b>,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+> {
+    if !y_min.is_finite() {
+        (y_min, y_max) = (-1.0, 1.0);
+    }
+    let pad = ((y_max - y_min) * 0.05).max(0.5);
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", size))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..x_max, (y_min - pad)..(y_max + pad))
+        .map_err(|e| pe(out, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("environment steps")
+        .y_desc(y_desc)
+        .x_label_formatter(&|x| format_steps(*x))
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| pe(out, e))?;
+    Ok(chart)
+}
+
 /// A learning-curve PNG: each run's episode returns (faint) and 100-episode average.
 ///
 /// # Errors
@@ -128,10 +167,6 @@ pub fn learning_curves(
         y_min = y_min.min(e.episodic_return);
         y_max = y_max.max(e.episodic_return);
     }
-    if !y_min.is_finite() {
-        (y_min, y_max) = (-1.0, 1.0);
-    }
-    let pad = ((y_max - y_min) * 0.05).max(0.5);
     // The largest caption size up to 22 at which the title fits the picture's width.
     let (width, _) = root.dim_in_pixel();
     let size = (10..=22)
@@ -141,21 +176,14 @@ pub fn learning_curves(
                 .is_ok_and(|(w, _)| w + 30 <= width)
         })
         .unwrap_or(10);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", size))
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0..x_max, (y_min - pad)..(y_max + pad))
-        .map_err(|e| pe(out, e))?;
-    chart
-        .configure_mesh()
-        .x_desc("environment steps")
-        .y_desc("episode return")
-        .x_label_formatter(&|x| format_steps(*x))
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| pe(out, e))?;
+    let mut chart = return_chart(
+        &root,
+        out,
+        (title, size),
+        x_max,
+        (y_min, y_max),
+        "episode return",
+    )?;
     for (k, (name, episodes)) in runs.iter().enumerate() {
         let color = Palette99::pick(k).to_rgba();
         chart

@@ -15,7 +15,7 @@ use std::sync::OnceLock;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::report::{font, format_steps, moving_average, pe, read_episodes};
+use super::report::{font, format_steps, moving_average, pe, read_episodes, return_chart};
 use super::results::{Results, mean_std};
 use super::{Experiment, Result};
 
@@ -607,32 +607,21 @@ fn row_curve(title: &str, row: &TableRow, out: &Path) -> Result<()> {
     if let Some(p) = &row.paper {
         ys.push(p.test[0]);
     }
-    let (mut y_min, mut y_max) = ys
+    let y_range = ys
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), y| {
             (lo.min(*y), hi.max(*y))
         });
-    if !y_min.is_finite() {
-        (y_min, y_max) = (-1.0, 1.0);
-    }
-    let pad = ((y_max - y_min) * 0.05).max(0.5);
     let root = BitMapBackend::new(out, (900, 540)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| pe(out, e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 18))
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0..x_max, (y_min - pad)..(y_max + pad))
-        .map_err(|e| pe(out, e))?;
-    chart
-        .configure_mesh()
-        .x_desc("environment steps")
-        .y_desc("100-episode average return")
-        .x_label_formatter(&|x| format_steps(*x))
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| pe(out, e))?;
+    let mut chart = return_chart(
+        &root,
+        out,
+        (title, 18),
+        x_max,
+        y_range,
+        "100-episode average return",
+    )?;
     let blue = RGBColor(31, 119, 180);
     if !band.is_empty() {
         let mut outline: Vec<(f64, f64)> = band.iter().map(|b| (b.0, b.3)).collect();
