@@ -60,8 +60,27 @@ pub(crate) fn im2col_slice(
     }
 }
 
-/// [`im2col`] for one pixel type, so the conversion inlines into the copy loop.
+/// [`im2col`] for one pixel type, so the conversion inlines into the copy loop; the kernel
+/// widths gbac's layers use (3, 4, 8) get a copy of fixed length each, which compiles to a few
+/// moves instead of a call to `memcpy` per kernel row.
 fn fill<T: Copy>(
+    src: &[T],
+    value: impl Fn(T) -> f32,
+    shape: [usize; 4],
+    kernel: [usize; 2],
+    stride: [usize; 2],
+    out: &mut [f32],
+) {
+    match kernel[1] {
+        3 => fill_rows::<T, 3>(src, value, shape, kernel, stride, out),
+        4 => fill_rows::<T, 4>(src, value, shape, kernel, stride, out),
+        8 => fill_rows::<T, 8>(src, value, shape, kernel, stride, out),
+        _ => fill_rows::<T, 0>(src, value, shape, kernel, stride, out),
+    }
+}
+
+/// [`fill`] with the kernel width `KW` known at compile time (`0`: read from `kernel`).
+fn fill_rows<T: Copy, const KW: usize>(
     src: &[T],
     value: impl Fn(T) -> f32,
     [n, c, h, w]: [usize; 4],
@@ -69,6 +88,7 @@ fn fill<T: Copy>(
     [sh, sw]: [usize; 2],
     out: &mut [f32],
 ) {
+    let kw = if KW == 0 { kw } else { KW };
     let (oh, ow) = ((h - kh) / sh + 1, (w - kw) / sw + 1);
     assert_eq!(out.len(), n * oh * ow * c * kh * kw, "im2col: output size");
     let mut at = 0;
@@ -87,6 +107,71 @@ fn fill<T: Copy>(
                     }
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The patch element `(n, oy, ox; c, ky, kx)` read straight from its definition.
+    fn by_definition(
+        src: &[f32],
+        [n, c, h, w]: [usize; 4],
+        [kh, kw]: [usize; 2],
+        [sh, sw]: [usize; 2],
+    ) -> Vec<f32> {
+        let (oh, ow) = ((h - kh) / sh + 1, (w - kw) / sw + 1);
+        let mut out = Vec::new();
+        for img in 0..n {
+            for oy in 0..oh {
+                for ox in 0..ow {
+                    for ch in 0..c {
+                        for ky in 0..kh {
+                            for kx in 0..kw {
+                                let (y, x) = (oy * sh + ky, ox * sw + kx);
+                                out.push(src[((img * c + ch) * h + y) * w + x]);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn every_kernel_width_reads_the_patches_of_the_definition() {
+        // The fixed widths (3, 4, 8) and the general path (5, 1).
+        let shape = [2, 3, 23, 26];
+        let src: Vec<f32> = (0..shape.iter().product::<usize>())
+            .map(|i| i as f32)
+            .collect();
+        let pixels: Vec<u8> = (0..src.len()).map(|i| (i * 7 % 256) as u8).collect();
+        for (kernel, stride) in [
+            ([3, 3], [1, 1]),
+            ([4, 4], [2, 2]),
+            ([8, 8], [4, 4]),
+            ([2, 5], [3, 2]),
+            ([3, 1], [1, 1]),
+        ] {
+            let (cols, _) = im2col(Frames::F32(&src), shape, kernel, stride);
+            assert_eq!(
+                cols,
+                by_definition(&src, shape, kernel, stride),
+                "{kernel:?}"
+            );
+            let scaled: Vec<f32> = pixels
+                .iter()
+                .map(|&p| f32::from(p) * (1.0 / 255.0))
+                .collect();
+            let (cols, _) = im2col(Frames::U8(&pixels), shape, kernel, stride);
+            assert_eq!(
+                cols,
+                by_definition(&scaled, shape, kernel, stride),
+                "u8 {kernel:?}"
+            );
         }
     }
 }

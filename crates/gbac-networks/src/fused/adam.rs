@@ -9,6 +9,8 @@
 //! tensor it cannot take (another backend, a strided or non-`f32` tensor, fused ops
 //! disabled) goes through burn's [`Adam`].
 
+use std::mem::MaybeUninit;
+
 use burn::backend::Flex;
 use burn::optim::{Adam, AdamConfig, AdamState, AdaptiveMomentumState, LearningRate, Optimizer};
 use burn::tensor::{Device, Tensor};
@@ -89,14 +91,20 @@ impl FusedAdam {
             }
             None => None,
         };
-        let (mut new_p, mut new_m, mut new_v) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        // Not zeroed first: the step writes every element (a zeroing pass measured about 2%
+        // of a GBAC update in memset).
+        let (mut new_p, mut new_m, mut new_v) = (
+            Vec::<f32>::with_capacity(n),
+            Vec::<f32>::with_capacity(n),
+            Vec::<f32>::with_capacity(n),
+        );
         let values = Values {
             p,
             g,
             old,
-            new_p: &mut new_p,
-            new_m: &mut new_m,
-            new_v: &mut new_v,
+            new_p: &mut new_p.spare_capacity_mut()[..n],
+            new_m: &mut new_m.spare_capacity_mut()[..n],
+            new_v: &mut new_v.spare_capacity_mut()[..n],
         };
         if n >= PARALLEL_VALUES && !super::on_one_thread() {
             // Elementwise: the halves give the same bits wherever they run.
@@ -107,6 +115,13 @@ impl FusedAdam {
             });
         } else {
             step_dispatch(&c, values);
+        }
+        // SAFETY: `step_values` wrote each of the first `n` elements of all three (it runs
+        // over `p`, `g`, the old moments and the outputs together, all `n` long: checked above).
+        unsafe {
+            new_p.set_len(n);
+            new_m.set_len(n);
+            new_v.set_len(n);
         }
         let shape: [usize; D] = tensor.dims();
         let wrap = |v: Vec<f32>| Tensor::<D>::from_primitive::<Flex>(flex_tensor(v, shape));
@@ -139,9 +154,9 @@ struct Values<'a> {
     p: &'a [f32],
     g: &'a [f32],
     old: Option<(&'a [f32], &'a [f32])>,
-    new_p: &'a mut [f32],
-    new_m: &'a mut [f32],
-    new_v: &'a mut [f32],
+    new_p: &'a mut [MaybeUninit<f32>],
+    new_m: &'a mut [MaybeUninit<f32>],
+    new_v: &'a mut [MaybeUninit<f32>],
 }
 
 impl<'a> Values<'a> {
@@ -199,14 +214,18 @@ fn step_values(c: &Constants, v: Values<'_>) {
             {
                 let m = mi * c.b1 + gi * c.f1;
                 let v = vi * c.b2 + (gi * gi) * c.f2;
-                (*nm, *nv, *np) = (m, v, update(pi, m, v));
+                nm.write(m);
+                nv.write(v);
+                np.write(update(pi, m, v));
             }
         }
         None => {
             for (((np, nm), nv), (&pi, &gi)) in out.zip(inputs) {
                 let m = gi * c.f1;
                 let v = (gi * gi) * c.f2;
-                (*nm, *nv, *np) = (m, v, update(pi, m, v));
+                nm.write(m);
+                nv.write(v);
+                np.write(update(pi, m, v));
             }
         }
     }

@@ -69,9 +69,21 @@ fn images_of<'a>(images: Frames<'a>, start: usize, count: usize, per: usize) -> 
 
 /// The adjoint of [`crate::im2col::im2col`] for `n` images: patch gradients
 /// `[n * OH * OW, C * KH * KW]` summed back onto the input `[n, C, H, W]` (`out`, zeroed).
+/// The kernel widths gbac uses (3, 4, 8) get fixed-length adds, as im2col's copies do.
 fn col2im_into(cols: &[f32], d: &ConvDims, n: usize, out: &mut [f32]) {
+    match d.kernel[1] {
+        3 => col2im_rows::<3>(cols, d, n, out),
+        4 => col2im_rows::<4>(cols, d, n, out),
+        8 => col2im_rows::<8>(cols, d, n, out),
+        _ => col2im_rows::<0>(cols, d, n, out),
+    }
+}
+
+/// [`col2im_into`] with the kernel width `KW` known at compile time (`0`: read from `d`).
+fn col2im_rows<const KW: usize>(cols: &[f32], d: &ConvDims, n: usize, out: &mut [f32]) {
     let [oh, ow] = d.out_hw();
-    let [kh, kw] = d.kernel;
+    let kh = d.kernel[0];
+    let kw = if KW == 0 { d.kernel[1] } else { KW };
     let [sh, sw] = d.stride;
     out.fill(0.0);
     let mut row = 0;
@@ -176,6 +188,76 @@ impl Shared {
     }
 }
 
+/// Output positions a layout pass takes at once: a block's rows of `[positions, O]` (at most
+/// 64 channels, 16 KiB) stay in L1 while its `O` planes are read or written 16 in a row.
+const LAYOUT_BLOCK: usize = 16;
+
+/// The forward's output pass on `n` images: `y` (`[n * p, O]`, row per position) becomes
+/// `relu(y + b)` in place, and the same values are written to `out` as `[n, O, p]` planes.
+/// Position blocks of [`LAYOUT_BLOCK`], so both sides are read and written in runs rather than
+/// one `p`-strided element at a time; every value is computed as before.
+fn bias_relu_to_planes(y: &mut [f32], b: &[f32], n: usize, p: usize, out: &mut [f32]) {
+    let o = b.len();
+    for img in 0..n {
+        let rows = &mut y[img * p * o..(img + 1) * p * o];
+        let planes = &mut out[img * o * p..(img + 1) * o * p];
+        for start in (0..p).step_by(LAYOUT_BLOCK) {
+            let len = LAYOUT_BLOCK.min(p - start);
+            let block = &mut rows[start * o..(start + len) * o];
+            for row in block.chunks_exact_mut(o) {
+                for (v, &bias) in row.iter_mut().zip(b) {
+                    *v = (*v + bias).max(0.0);
+                }
+            }
+            for (ch, plane) in planes.chunks_exact_mut(p).enumerate() {
+                for (i, dst) in plane[start..start + len].iter_mut().enumerate() {
+                    *dst = block[i * o + ch];
+                }
+            }
+        }
+    }
+}
+
+/// The backward's mask pass on `n` images: the output gradient `src` (`[n, O, p]` planes)
+/// masked by ReLU (`y > 0`, `y` as [`bias_relu_to_planes`] left it) into rows `dz`
+/// (`[n * p, O]`, every element written), and summed per channel into `db` in row order
+/// (the order of the plain pass, so the same bits). Position blocks as in
+/// [`bias_relu_to_planes`].
+fn masked_rows_from_planes(
+    src: &[f32],
+    y: &[f32],
+    n: usize,
+    p: usize,
+    dz: &mut [f32],
+    db: &mut [f32],
+) {
+    let o = db.len();
+    for img in 0..n {
+        let planes = &src[img * o * p..(img + 1) * o * p];
+        let (y, dz) = (
+            &y[img * p * o..(img + 1) * p * o],
+            &mut dz[img * p * o..(img + 1) * p * o],
+        );
+        for start in (0..p).step_by(LAYOUT_BLOCK) {
+            let len = LAYOUT_BLOCK.min(p - start);
+            let block = start * o..(start + len) * o;
+            let (y, dz) = (&y[block.clone()], &mut dz[block]);
+            for (ch, plane) in planes.chunks_exact(p).enumerate() {
+                let sum = &mut db[ch];
+                for (i, &g) in plane[start..start + len].iter().enumerate() {
+                    let at = i * o + ch;
+                    if y[at] > 0.0 {
+                        dz[at] = g;
+                        *sum += g;
+                    } else {
+                        dz[at] = 0.0;
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// Forward on host images: patches (im2col), `relu(cols x W^T + b)`, returned
 /// `[N, O, OH, OW]`, and the tape; each half of the batch on its own thread.
 pub(crate) fn forward(d: &ConvDims, images: Frames<'_>, w: &[f32], b: &[f32]) -> (Vec<f32>, Tape) {
@@ -224,16 +306,7 @@ pub(crate) fn forward(d: &ConvDims, images: Frames<'_>, w: &[f32], b: &[f32]) ->
             View::rows(cols, k),
             View::transposed(w, k),
         );
-        for img in 0..n {
-            let dst = &mut out[img * o * p..(img + 1) * o * p];
-            for pos in 0..p {
-                let src = &mut y[(img * p + pos) * o..(img * p + pos + 1) * o];
-                for (ch, v) in src.iter_mut().enumerate() {
-                    *v = (*v + b[ch]).max(0.0);
-                    dst[ch * p + pos] = *v;
-                }
-            }
-        }
+        bias_relu_to_planes(y, b, n, p, out);
     });
     (out, Tape { cols, y })
 }
@@ -257,7 +330,8 @@ pub(crate) fn backward(
     let (rows, k, o, p) = (d.rows(), d.patch(), d.o, d.positions());
     assert_eq!(d_out.len(), rows * o, "fused conv: output gradient");
     let per = d.c * d.h * d.w;
-    let mut dz = scratch::zeros(rows * o);
+    // Written in full by the mask pass.
+    let mut dz = scratch::reuse(rows * o);
     let mut dw_parts = [vec![0.0f32; o * k], vec![0.0f32; o * k]];
     let mut db_parts = [vec![0.0f32; o], vec![0.0f32; o]];
     let mut dx = w_for_input.map(|_| vec![0.0f32; d.n * per]);
@@ -292,21 +366,7 @@ pub(crate) fn backward(
         };
         let src_all = &d_out[start * o * p..(start + n) * o * p];
         let y_all = &tape.y[start * p * o..(start + n) * p * o];
-        for img in 0..n {
-            let src = &src_all[img * o * p..(img + 1) * o * p];
-            for pos in 0..p {
-                let row = img * p + pos;
-                let y = &y_all[row * o..(row + 1) * o];
-                let dst = &mut dz[row * o..(row + 1) * o];
-                for ch in 0..o {
-                    if y[ch] > 0.0 {
-                        let g = src[ch * p + pos];
-                        dst[ch] = g;
-                        db[ch] += g;
-                    }
-                }
-            }
-        }
+        masked_rows_from_planes(src_all, y_all, n, p, dz, db);
         let cols = &tape.cols[start * p * k..(start + n) * p * k];
         matmul(
             o,
@@ -626,6 +686,89 @@ mod tests {
         compare([2, 3, 11, 17], 5, [3, 5], [2, 3], 2);
         compare([1, 2, 7, 7], 4, [3, 3], [1, 1], 3);
         compare([8, 4, 9, 9], 6, [4, 4], [2, 2], 4);
+        // An 8-wide kernel (the Nature CNN's first layer), 23 positions: a partial block.
+        compare([2, 3, 20, 36], 7, [8, 8], [4, 4], 5);
+    }
+
+    /// The layout passes as they were first written, one element at a time: the reference
+    /// the blocked passes are held to bit for bit.
+    fn planes_by_element(y: &mut [f32], b: &[f32], n: usize, p: usize, out: &mut [f32]) {
+        let o = b.len();
+        for img in 0..n {
+            for pos in 0..p {
+                for ch in 0..o {
+                    let v = &mut y[(img * p + pos) * o + ch];
+                    *v = (*v + b[ch]).max(0.0);
+                    out[img * o * p + ch * p + pos] = *v;
+                }
+            }
+        }
+    }
+
+    fn rows_by_element(src: &[f32], y: &[f32], n: usize, p: usize, dz: &mut [f32], db: &mut [f32]) {
+        let o = db.len();
+        dz.fill(0.0);
+        for row in 0..n * p {
+            let (img, pos) = (row / p, row % p);
+            for ch in 0..o {
+                if y[row * o + ch] > 0.0 {
+                    let g = src[img * o * p + ch * p + pos];
+                    dz[row * o + ch] = g;
+                    db[ch] += g;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_blocked_layout_passes_give_the_element_passes_bits() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
+        // Positions under, at and past a block (16), channels of the models and odd ones.
+        for (n, p, o) in [
+            (1, 5, 3),
+            (2, 16, 32),
+            (3, 33, 64),
+            (2, 81, 7),
+            (1, 400, 16),
+        ] {
+            let y0 = random(&mut rng, n * p * o, 1.0);
+            let b = random(&mut rng, o, 0.5);
+            let (mut y_fast, mut y_ref) = (y0.clone(), y0);
+            let (mut out_fast, mut out_ref) = (vec![f32::NAN; n * o * p], vec![0.0; n * o * p]);
+            bias_relu_to_planes(&mut y_fast, &b, n, p, &mut out_fast);
+            planes_by_element(&mut y_ref, &b, n, p, &mut out_ref);
+            assert_eq!(y_fast, y_ref, "relu rows {n}x{p}x{o}");
+            assert_eq!(out_fast, out_ref, "planes {n}x{p}x{o}");
+            let g = random(&mut rng, n * o * p, 1.0);
+            let (mut dz_fast, mut dz_ref) = (vec![f32::NAN; n * p * o], vec![0.0; n * p * o]);
+            let (mut db_fast, mut db_ref) = (vec![0.0; o], vec![0.0; o]);
+            masked_rows_from_planes(&g, &y_fast, n, p, &mut dz_fast, &mut db_fast);
+            rows_by_element(&g, &y_ref, n, p, &mut dz_ref, &mut db_ref);
+            assert_eq!(dz_fast, dz_ref, "masked rows {n}x{p}x{o}");
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&db_fast), bits(&db_ref), "bias sums {n}x{p}x{o}");
+        }
+    }
+
+    #[test]
+    fn col2im_of_every_fixed_width_matches_the_general_one() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(12);
+        for (kernel, stride) in [([3, 3], [1, 1]), ([4, 4], [2, 2]), ([8, 8], [4, 4])] {
+            let d = ConvDims {
+                n: 2,
+                c: 3,
+                h: 21,
+                w: 19,
+                o: 1,
+                kernel,
+                stride,
+            };
+            let cols = random(&mut rng, d.rows() * d.patch(), 1.0);
+            let (mut fixed, mut general) = (vec![1.0; 2 * 3 * 21 * 19], vec![2.0; 2 * 3 * 21 * 19]);
+            col2im_into(&cols, &d, 2, &mut fixed);
+            col2im_rows::<0>(&cols, &d, 2, &mut general);
+            assert_eq!(fixed, general, "kernel {kernel:?}");
+        }
     }
 
     #[test]

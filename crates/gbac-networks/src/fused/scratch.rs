@@ -25,13 +25,6 @@ pub(crate) fn reuse(len: usize) -> Vec<f32> {
     v
 }
 
-/// An empty buffer with room for at least `len` values.
-pub(crate) fn take(len: usize) -> Vec<f32> {
-    let mut v = pick(len);
-    v.clear();
-    v
-}
-
 /// The smallest pooled buffer that fits, its old contents kept, or a new empty one.
 fn pick(len: usize) -> Vec<f32> {
     let mut pool = POOL.lock().unwrap_or_else(|e| e.into_inner());
@@ -46,13 +39,6 @@ fn pick(len: usize) -> Vec<f32> {
         Some(i) => pool.swap_remove(i),
         None => Vec::with_capacity(len),
     }
-}
-
-/// A buffer of `len` zeros.
-pub(crate) fn zeros(len: usize) -> Vec<f32> {
-    let mut v = take(len);
-    v.resize(len, 0.0);
-    v
 }
 
 /// Gives a buffer back for reuse (small ones, and any larger than the whole pool, are
@@ -80,16 +66,17 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_buffer_given_back_is_handed_out_again_cleared() {
-        let mut v = take(1 << 17);
-        v.resize(1 << 17, 3.0);
+    fn a_buffer_given_back_is_handed_out_again() {
+        let v = vec![3.0; 1 << 17];
         let ptr = v.as_ptr();
         give(v);
-        let w = zeros(1 << 17);
-        // Another test may have taken it meanwhile; when it is ours, it is zeroed.
+        let w = reuse(1 << 16);
+        // Another test may have taken it meanwhile; when it is ours, it keeps its values.
         if w.as_ptr() == ptr {
-            assert!(w.iter().all(|&x| x == 0.0));
+            assert!(w.iter().all(|&x| x == 3.0));
         }
-        assert_eq!(w.len(), 1 << 17);
+        assert_eq!(w.len(), 1 << 16);
+        let fresh = reuse(1 << 20);
+        assert_eq!(fresh.len(), 1 << 20);
     }
 }
