@@ -1,15 +1,17 @@
 //! `report` writes the paper's tables from a folder of run directories: the grouping (game,
 //! model, input: a glimpse, the full frame or the resized one), the paper's figure beside
 //! each row, the mean +- std over the finished runs only, the unfinished runs marked in
-//! rows of their own, the JSON beside the markdown, a curve per row. The runs here are made
-//! up (an `experiment.json`, a `results.json` and a few episodes each), so that every
-//! figure of the report can be computed by hand.
+//! rows of their own, runs without `results.json` (still training, or never tested) read
+//! from their latest checkpoint and marked, the JSON beside the markdown, a curve per row.
+//! The runs here are made up (an `experiment.json`, a `results.json` or a checkpoint's
+//! counters, and a few episodes), so that every figure of the report can be computed by hand.
 #![cfg(feature = "runner")]
 
 use std::path::{Path, PathBuf};
 
 use gbac::experiment::report::{build_report, paper_tables, write_report};
 use gbac::experiment::{Algo, Experiment, Game, Results};
+use gbac::ppo::{Checkpoint, CheckpointMeta, RunDir};
 
 /// A made-up Pong run: `plan` steps planned, `steps` trained, tested at `test`, its best
 /// training average `train`.
@@ -58,6 +60,36 @@ fn run(
         })
         .collect();
     std::fs::write(dir.join("episodes.jsonl"), episodes).unwrap();
+    dir
+}
+
+/// A made-up run that has no `results.json`: still training (or never tested), only its
+/// latest checkpoint's counters (`steps` trained, best training average `train`).
+fn untested(root: &Path, name: &str, exp: &Experiment, steps: u64, train: f64) -> PathBuf {
+    let dir = root.join(name);
+    std::fs::create_dir_all(&dir).unwrap();
+    exp.save(&dir).unwrap();
+    let meta = CheckpointMeta {
+        update: steps / 1024,
+        global_step: steps,
+        episodes: 4,
+        recent_returns: vec![train; 4],
+        recent_lengths: vec![800; 4],
+        best_avg_return: Some(train),
+        elapsed_s: steps as f64 / 400.0,
+        config: exp.train.clone(),
+        obs_norm: None,
+        env_statistics: None,
+    };
+    let checkpoint = Checkpoint {
+        meta,
+        model: Vec::new(),
+        optim_main: Vec::new(),
+        optim_location: Vec::new(),
+        env_state: Vec::new(),
+        rollout_state: Vec::new(),
+    };
+    checkpoint.save(&RunDir::new(&dir).latest()).unwrap();
     dir
 }
 
@@ -143,6 +175,10 @@ fn report_writes_the_papers_table_over_finished_runs_and_marks_the_unfinished() 
             exp.glimpse = 20;
             run(root, "g-2p20", &exp, plan, -19.0, (-20.0, 1.0))
         },
+        // Still training (no results.json): its checkpoint's steps, marked, not averaged in.
+        untested(root, "g4", &pong(Algo::Gbac, 4, false), 3_072, -15.5),
+        // Trained its whole plan but not tested yet: marked, not averaged in either.
+        untested(root, "g5", &pong(Algo::Gbac, 5, false), plan, 17.0),
         root.join("nothing-here"),
     ];
     std::fs::create_dir_all(root.join("nothing-here")).unwrap();
@@ -187,9 +223,29 @@ fn report_writes_the_papers_table_over_finished_runs_and_marks_the_unfinished() 
     assert_eq!((over.runs, over.seeds.as_slice()), (2, &[1, 2][..]));
     assert_eq!(over.test, [19.0, 1.0]);
     assert_eq!(over.max_train_avg, Some([20.0, 1.0]));
-    assert_eq!(g.runs.len(), 3);
+    assert_eq!(g.runs.len(), 5);
     let unfinished: Vec<_> = g.runs.iter().filter(|r| !r.finished).collect();
-    assert_eq!(unfinished.len(), 1);
+    assert_eq!(unfinished.len(), 2);
+    let apart: Vec<(u64, &str)> = g
+        .runs
+        .iter()
+        .filter(|r| !r.averaged())
+        .map(|r| (r.seed, r.status()))
+        .collect();
+    assert_eq!(
+        apart,
+        [
+            (3, "unfinished"),
+            (4, "unfinished, not tested"),
+            (5, "not tested")
+        ]
+    );
+    let g4 = &g.runs[3];
+    assert_eq!(
+        (g4.steps, g4.max_train_avg, g4.test, g4.parameters),
+        (3_072, Some(-15.5), None, None)
+    );
+    assert!((g4.steps_per_s - 400.0).abs() < 1e-9, "{}", g4.steps_per_s);
     assert_eq!(
         (
             unfinished[0].seed,
@@ -238,6 +294,23 @@ fn report_writes_the_papers_table_over_finished_runs_and_marks_the_unfinished() 
     );
     assert!(md.contains("| GBAC (not in the paper) | 2p x 20 |"), "{md}");
     assert!(md.contains("| `g3` | 3 | 4k / 10k (unfinished) |"), "{md}");
+    assert!(
+        md.contains("| GBAC, seed 4 **(unfinished, not tested)** | 3p x 40 | - | - | 1 run, 3k of its 10k plan | -15.50 | not tested |"),
+        "{md}"
+    );
+    assert!(
+        md.contains(
+            "| GBAC, seed 5 **(not tested)** | 3p x 40 | - | - | 1 run, 10k | +17.00 | not tested |"
+        ),
+        "{md}"
+    );
+    let pixels = pong(Algo::Gbac, 4, false).pixels_per_step();
+    assert!(
+        md.contains(&format!(
+            "| `g4` | 4 | 3k / 10k (unfinished) | -15.50 | not tested | - | 400 | {pixels} | - |"
+        )),
+        "{md}"
+    );
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
     let rows = json["games"][0]["rows"].as_array().unwrap();
@@ -247,6 +320,7 @@ fn report_writes_the_papers_table_over_finished_runs_and_marks_the_unfinished() 
         .unwrap();
     assert_eq!(g3["gbac"]["test"], serde_json::json!([19.0, 1.0]));
     assert_eq!(g3["runs"][2]["finished"], false);
+    assert_eq!(g3["runs"][3]["test"], serde_json::Value::Null);
     for r in rows {
         let has_runs = !r["runs"].as_array().unwrap().is_empty();
         assert_eq!(r["curve"].is_string(), has_runs, "{r}");

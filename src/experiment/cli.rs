@@ -101,7 +101,8 @@ pub enum Command {
         run: RunArgs,
     },
     /// Write the paper's tables from run directories: report.md, report.json and a curve
-    /// per row (the paper's figures beside gbac's; unfinished runs marked, never averaged).
+    /// per row (the paper's figures beside gbac's; runs unfinished or not yet tested, e.g.
+    /// still training, marked, never averaged).
     Report {
         /// Run directories, or directories holding them.
         #[arg(required = true)]

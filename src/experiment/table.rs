@@ -4,8 +4,10 @@
 //!
 //! A row is a game, a model and its input: a glimpse (`3p x 40`), the full frame
 //! (`full 210x160 frame`) or the resized one (`resized 84x84`). Its gbac figures are the mean
-//! +- std over the row's **finished** runs (those that trained their whole plan); a run that
-//! has not is a row of its own, marked unfinished, and never averaged in.
+//! +- std over the row's **finished, tested** runs (those that trained their whole plan and
+//! have a `results.json`); any other run is a row of its own, marked unfinished or not
+//! tested, and never averaged in. A run without `results.json` (still training, or never
+//! tested) is read from its latest checkpoint: its steps and best training average.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -16,8 +18,9 @@ use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::report::{font, format_steps, moving_average, pe, read_episodes, return_chart};
-use super::results::{Results, mean_std};
+use super::results::{RESULTS_FILE, Results, mean_std};
 use super::{Experiment, Result};
+use gbac_ppo::{Checkpoint, RunDir};
 
 /// The paper's figures, from its text (`src/experiment/paper-tables.json`).
 const PAPER_TABLES: &str = include_str!("paper-tables.json");
@@ -184,24 +187,41 @@ pub struct RunRow {
     pub finished: bool,
     /// Best 100-episode training average.
     pub max_train_avg: Option<f64>,
-    /// Test: mean and std over its test episodes.
-    pub test: [f64; 2],
+    /// Test: mean and std over its test episodes (none: not tested, no `results.json`).
+    pub test: Option<[f64; 2]>,
     /// Test episodes.
     pub test_episodes: usize,
     /// Which checkpoint was tested.
-    pub checkpoint: String,
+    pub checkpoint: Option<String>,
     /// Training environment steps per second.
     pub steps_per_s: f64,
     /// Pixels the model reads per step.
     pub pixels_per_step: usize,
-    /// Parameters of the model.
-    pub parameters: usize,
+    /// Parameters of the model (known once tested).
+    pub parameters: Option<usize>,
 }
 
-/// The mean and std over a row's finished runs.
+impl RunRow {
+    /// Whether the row's mean takes this run: it trained its whole plan and was tested.
+    pub fn averaged(&self) -> bool {
+        self.finished && self.test.is_some()
+    }
+
+    /// What keeps the run out of its row's mean (empty when nothing does).
+    pub fn status(&self) -> &'static str {
+        match (self.finished, self.test.is_some()) {
+            (true, true) => "",
+            (false, true) => "unfinished",
+            (true, false) => "not tested",
+            (false, false) => "unfinished, not tested",
+        }
+    }
+}
+
+/// The mean and std over a row's finished, tested runs.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct OverRuns {
-    /// How many finished runs.
+    /// How many finished, tested runs.
     pub runs: usize,
     /// Their seeds.
     pub seeds: Vec<u64>,
@@ -220,7 +240,8 @@ pub struct TableRow {
     pub input: String,
     /// The paper's figures, where the paper has this row.
     pub paper: Option<PaperRow>,
-    /// gbac's finished runs, averaged (none: no run has finished its plan).
+    /// gbac's finished, tested runs, averaged (none: no run has finished its plan and been
+    /// tested).
     pub gbac: Option<OverRuns>,
     /// Every run of the row, finished or not.
     pub runs: Vec<RunRow>,
@@ -266,28 +287,55 @@ struct Loaded {
 }
 
 fn run_row(dir: &Path) -> Result<Loaded> {
-    let r = Results::load(dir)?;
     let exp = Experiment::load(dir)?;
     let full = exp.game.frame(false);
     let planned_steps = exp.train.steps_to_train();
-    let row = RunRow {
-        dir: dir.to_path_buf(),
-        seed: r.seed,
-        steps: r.steps,
-        planned_steps,
-        finished: r.steps >= planned_steps,
-        max_train_avg: r.train_max_avg,
-        test: [r.test_mean, r.test_std],
-        test_episodes: r.test_episodes,
-        checkpoint: r.checkpoint,
-        steps_per_s: r.steps_per_s,
-        pixels_per_step: r.pixels_per_step,
-        parameters: r.parameters,
+    let row = if dir.join(RESULTS_FILE).is_file() {
+        let r = Results::load(dir)?;
+        RunRow {
+            dir: dir.to_path_buf(),
+            seed: r.seed,
+            steps: r.steps,
+            planned_steps,
+            finished: r.steps >= planned_steps,
+            max_train_avg: r.train_max_avg,
+            test: Some([r.test_mean, r.test_std]),
+            test_episodes: r.test_episodes,
+            checkpoint: Some(r.checkpoint),
+            steps_per_s: r.steps_per_s,
+            pixels_per_step: r.pixels_per_step,
+            parameters: Some(r.parameters),
+        }
+    } else {
+        // Still training, or never tested: where its latest checkpoint stands.
+        let latest = RunDir::new(dir).latest();
+        let meta = Checkpoint::load_meta(&latest).map_err(|e| {
+            format!(
+                "no {RESULTS_FILE} and no readable latest checkpoint ({e}); train it \
+                 (`--run-dir {} --resume`) or test it (`eval --run-dir {}`)",
+                dir.display(),
+                dir.display()
+            )
+        })?;
+        RunRow {
+            dir: dir.to_path_buf(),
+            seed: exp.train.seed,
+            steps: meta.global_step,
+            planned_steps,
+            finished: meta.global_step >= planned_steps,
+            max_train_avg: meta.best_avg_return,
+            test: None,
+            test_episodes: 0,
+            checkpoint: None,
+            steps_per_s: meta.global_step as f64 / meta.elapsed_s.max(1e-9),
+            pixels_per_step: exp.pixels_per_step(),
+            parameters: None,
+        }
     };
     Ok(Loaded {
-        game: r.game,
-        env_id: r.env_id,
-        algo: r.algo,
+        game: exp.game_name(),
+        env_id: exp.env_id().into(),
+        algo: exp.algo.name().into(),
         input: Input::of(&exp),
         full: (full.height, full.width),
         row,
@@ -298,7 +346,7 @@ fn over_runs(runs: &[&RunRow]) -> Option<OverRuns> {
     if runs.is_empty() {
         return None;
     }
-    let tests: Vec<f64> = runs.iter().map(|r| r.test[0]).collect();
+    let tests: Vec<f64> = runs.iter().filter_map(|r| r.test.map(|t| t[0])).collect();
     let trains: Vec<f64> = runs.iter().filter_map(|r| r.max_train_avg).collect();
     let (tm, ts) = mean_std(&tests);
     Some(OverRuns {
@@ -315,7 +363,7 @@ fn over_runs(runs: &[&RunRow]) -> Option<OverRuns> {
 /// Groups run directories into the games' tables (no pictures).
 ///
 /// # Errors
-/// None of `dirs` has results.
+/// None of `dirs` is a run (an `experiment.json` with a `results.json` or a checkpoint).
 pub fn build_report(dirs: &[PathBuf]) -> Result<Report> {
     let mut skipped = Vec::new();
     type Rows = BTreeMap<(usize, String, Input), Vec<RunRow>>;
@@ -335,7 +383,7 @@ pub fn build_report(dirs: &[PathBuf]) -> Result<Report> {
     }
     if games.is_empty() {
         return Err(format!(
-            "none of the {} directories has results.json: evaluate them first",
+            "none of the {} directories is a run with results.json or a checkpoint",
             dirs.len()
         )
         .into());
@@ -379,12 +427,12 @@ fn table_row(
     mut runs: Vec<RunRow>,
 ) -> TableRow {
     runs.sort_by_key(|r| (r.seed, r.dir.clone()));
-    let finished: Vec<&RunRow> = runs.iter().filter(|r| r.finished).collect();
+    let averaged: Vec<&RunRow> = runs.iter().filter(|r| r.averaged()).collect();
     TableRow {
         algo: algo.into(),
         input: input.name(),
         paper,
-        gbac: over_runs(&finished),
+        gbac: over_runs(&averaged),
         runs,
         curve: None,
         pictures: Vec::new(),
@@ -428,7 +476,7 @@ fn game_markdown(t: &GameTable) -> String {
                 let steps: Vec<u64> = row
                     .runs
                     .iter()
-                    .filter(|r| r.finished)
+                    .filter(|r| r.averaged())
                     .map(|r| r.steps)
                     .collect();
                 let steps = if steps.iter().all(|s| *s == steps[0]) {
@@ -456,7 +504,11 @@ fn game_markdown(t: &GameTable) -> String {
                 let test = match g.runs {
                     1 => format!(
                         "{} (over episodes)",
-                        pm(row.runs.iter().find(|r| r.finished).unwrap().test)
+                        row.runs
+                            .iter()
+                            .find(|r| r.averaged())
+                            .and_then(|r| r.test)
+                            .map_or("-".into(), pm)
                     ),
                     _ => pm(g.test),
                 };
@@ -481,25 +533,36 @@ fn game_markdown(t: &GameTable) -> String {
             None => {
                 let _ = writeln!(
                     md,
-                    "| {model} | {} | {pt} | {pe} | none finished | - | - |",
+                    "| {model} | {} | {pt} | {pe} | none finished and tested | - | - |",
                     row.input
                 );
             }
         }
-        for r in row.runs.iter().filter(|r| !r.finished) {
+        for r in row.runs.iter().filter(|r| !r.averaged()) {
+            let steps = if r.finished {
+                steps_name(r.steps)
+            } else {
+                format!(
+                    "{} of its {} plan",
+                    steps_name(r.steps),
+                    steps_name(r.planned_steps)
+                )
+            };
             let _ = writeln!(
                 md,
-                "| {model}, seed {} **(unfinished)** | {} | - | - | 1 run, {} of its {} plan | {} | {} (over episodes) |",
+                "| {model}, seed {} **({})** | {} | - | - | 1 run, {steps} | {} | {} |",
                 r.seed,
+                r.status(),
                 row.input,
-                steps_name(r.steps),
-                steps_name(r.planned_steps),
                 r.max_train_avg.map_or("-".into(), |v| format!("{v:+.2}")),
-                pm(r.test),
+                r.test.map_or("not tested".into(), |t| format!(
+                    "{} (over episodes)",
+                    pm(t)
+                )),
             );
         }
     }
-    md += "\ngbac's figures: the mean +- std over the row's finished runs (those that trained their whole plan; a single run's spread is over its test episodes); an unfinished run is a row of its own, never averaged in. Max train avg.: the best 100-episode training average; test: 100 episodes of that checkpoint.\n\n";
+    md += "\ngbac's figures: the mean +- std over the row's finished, tested runs (those that trained their whole plan and were tested; a single run's spread is over its test episodes); any other run is a row of its own, marked unfinished or not tested, never averaged in. Max train avg.: the best 100-episode training average; test: 100 episodes of that checkpoint.\n\n";
     md += "| run | seed | steps / plan | max train avg. | test | checkpoint | steps/s | pixels / step | parameters |\n";
     md += "|---|---:|---|---:|---:|---|---:|---:|---:|\n";
     for row in &t.rows {
@@ -516,11 +579,11 @@ fn game_markdown(t: &GameTable) -> String {
                 steps_name(r.planned_steps),
                 if r.finished { "" } else { " (unfinished)" },
                 r.max_train_avg.map_or("-".into(), |v| format!("{v:+.2}")),
-                pm(r.test),
-                r.checkpoint,
+                r.test.map_or("not tested".into(), pm),
+                r.checkpoint.as_deref().unwrap_or("-"),
                 r.steps_per_s,
                 r.pixels_per_step,
-                r.parameters
+                r.parameters.map_or("-".into(), |p| p.to_string())
             );
         }
     }
@@ -546,13 +609,14 @@ fn game_markdown(t: &GameTable) -> String {
     md
 }
 
-/// A row's curve: the mean 100-episode average over its finished runs against steps (over
-/// the runs that reached each step), their min-max band, each unfinished run as a thin
+/// A row's curve: the mean 100-episode average over its finished, tested runs against steps
+/// (over the runs that reached each step), their min-max band, each other run as a thin
 /// line, and the paper's final test figure as a dashed line.
 fn row_curve(title: &str, row: &TableRow, out: &Path) -> Result<()> {
     font()?;
     struct Curve {
         finished: bool,
+        status: &'static str,
         seed: u64,
         steps: u64,
         average: Vec<(f64, f64)>,
@@ -561,7 +625,8 @@ fn row_curve(title: &str, row: &TableRow, out: &Path) -> Result<()> {
         .runs
         .iter()
         .map(|r| Curve {
-            finished: r.finished,
+            finished: r.averaged(),
+            status: r.status(),
             seed: r.seed,
             steps: r.steps,
             average: moving_average(&read_episodes(&r.dir).unwrap_or_default()),
@@ -633,7 +698,7 @@ fn row_curve(title: &str, row: &TableRow, out: &Path) -> Result<()> {
             )))
             .map_err(|e| pe(out, e))?
             .label(format!(
-                "min-max of {} finished run{}",
+                "min-max of {} finished, tested run{}",
                 finished.len(),
                 if finished.len() == 1 { "" } else { "s" }
             ))
@@ -660,8 +725,9 @@ fn row_curve(title: &str, row: &TableRow, out: &Path) -> Result<()> {
             ))
             .map_err(|e| pe(out, e))?
             .label(format!(
-                "seed {} (unfinished, {})",
+                "seed {} ({}, {})",
                 a.seed,
+                a.status,
                 format_steps(a.steps as f64)
             ))
             .legend(move |(x, y)| {
@@ -694,13 +760,13 @@ fn row_curve(title: &str, row: &TableRow, out: &Path) -> Result<()> {
 }
 
 /// Writes `report.md`, `report.json` and a curve figure per row with runs into `out` from
-/// the run directories `dirs` (each with `results.json` and `experiment.json`): one table
-/// per game in the paper's layout, the paper's figures beside gbac's (mean +- std over each
-/// row's finished runs), unfinished runs marked in rows of their own, then every run with
-/// its steps, plan and speed. Returns the markdown's path.
+/// the run directories `dirs` (each with `experiment.json`, and `results.json` once tested,
+/// else a checkpoint): one table per game in the paper's layout, the paper's figures beside
+/// gbac's (mean +- std over each row's finished, tested runs), other runs marked in rows of
+/// their own, then every run with its steps, plan and speed. Returns the markdown's path.
 ///
 /// # Errors
-/// No run with results among `dirs`; file or drawing errors.
+/// No run among `dirs`; file or drawing errors.
 pub fn write_report(dirs: &[PathBuf], out: &Path) -> Result<PathBuf> {
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     let mut report = build_report(dirs)?;
