@@ -243,16 +243,17 @@ fn masked_rows_from_planes(
             let block = start * o..(start + len) * o;
             let (y, dz) = (&y[block.clone()], &mut dz[block]);
             for (ch, plane) in planes.chunks_exact(p).enumerate() {
-                let sum = &mut db[ch];
+                // In a register, and without a branch on the mask: adding `+0.0` for a
+                // masked element leaves the sum's bits as they were (it starts at `+0.0`
+                // and so never is `-0.0`), so this is the plain pass's sum.
+                let mut sum = db[ch];
                 for (i, &g) in plane[start..start + len].iter().enumerate() {
                     let at = i * o + ch;
-                    if y[at] > 0.0 {
-                        dz[at] = g;
-                        *sum += g;
-                    } else {
-                        dz[at] = 0.0;
-                    }
+                    let kept = if y[at] > 0.0 { g } else { 0.0 };
+                    dz[at] = kept;
+                    sum += kept;
                 }
+                db[ch] = sum;
             }
         }
     }
