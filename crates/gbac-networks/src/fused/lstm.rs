@@ -128,6 +128,14 @@ pub(crate) fn forward(
             let (gg, go) = rest.split_at_mut(h);
             let c_row = &mut cs[e * h..(e + 1) * h];
             let h_row = &mut hs[e * h..(e + 1) * h];
+            // The tape keeps `tanh(c)` as computed here (a second `tanh` of the same `c`
+            // gave the same value at the price of a libm call per element).
+            let row = t * b + e;
+            let tanh_c = if tape {
+                &mut t_tanh_c[row * h..(row + 1) * h]
+            } else {
+                &mut [][..]
+            };
             for j in 0..h {
                 let i = sigmoid(gi[j]);
                 let f = sigmoid(gf[j]);
@@ -141,13 +149,9 @@ pub(crate) fn forward(
                 gf[j] = f;
                 gg[j] = gt;
                 go[j] = o;
-            }
-            if tape {
-                let row = t * b + e;
-                t_tanh_c[row * h..(row + 1) * h]
-                    .iter_mut()
-                    .zip(c_row.iter())
-                    .for_each(|(dst, &c)| *dst = c.tanh());
+                if let Some(dst) = tanh_c.get_mut(j) {
+                    *dst = tc;
+                }
             }
         }
         if tape {
