@@ -290,47 +290,53 @@ fn run_row(dir: &Path) -> Result<Loaded> {
     let exp = Experiment::load(dir)?;
     let full = exp.game.frame(false);
     let planned_steps = exp.train.steps_to_train();
-    let row = if dir.join(RESULTS_FILE).is_file() {
-        let r = Results::load(dir)?;
-        RunRow {
-            dir: dir.to_path_buf(),
-            seed: r.seed,
-            steps: r.steps,
-            planned_steps,
-            finished: r.steps >= planned_steps,
-            max_train_avg: r.train_max_avg,
-            test: Some([r.test_mean, r.test_std]),
-            test_episodes: r.test_episodes,
-            checkpoint: Some(r.checkpoint),
-            steps_per_s: r.steps_per_s,
-            pixels_per_step: r.pixels_per_step,
-            parameters: Some(r.parameters),
-        }
-    } else {
-        // Still training, or never tested: where its latest checkpoint stands.
-        let latest = RunDir::new(dir).latest();
-        let meta = Checkpoint::load_meta(&latest).map_err(|e| {
-            format!(
-                "no {RESULTS_FILE} and no readable latest checkpoint ({e}); train it \
-                 (`--run-dir {} --resume`) or test it (`eval --run-dir {}`)",
-                dir.display(),
-                dir.display()
+    // (steps, best training average, test, test episodes, checkpoint, speed, parameters)
+    let (steps, max_train_avg, test, test_episodes, checkpoint, steps_per_s, parameters) =
+        if dir.join(RESULTS_FILE).is_file() {
+            let r = Results::load(dir)?;
+            (
+                r.steps,
+                r.train_max_avg,
+                Some([r.test_mean, r.test_std]),
+                r.test_episodes,
+                Some(r.checkpoint),
+                r.steps_per_s,
+                Some(r.parameters),
             )
-        })?;
-        RunRow {
-            dir: dir.to_path_buf(),
-            seed: exp.train.seed,
-            steps: meta.global_step,
-            planned_steps,
-            finished: meta.global_step >= planned_steps,
-            max_train_avg: meta.best_avg_return,
-            test: None,
-            test_episodes: 0,
-            checkpoint: None,
-            steps_per_s: meta.global_step as f64 / meta.elapsed_s.max(1e-9),
-            pixels_per_step: exp.pixels_per_step(),
-            parameters: None,
-        }
+        } else {
+            // Still training, or never tested: where its latest checkpoint stands.
+            let meta = Checkpoint::load_meta(&RunDir::new(dir).latest()).map_err(|e| {
+                format!(
+                    "no {RESULTS_FILE} and no readable latest checkpoint ({e}); train it \
+                     (`--run-dir {} --resume`) or test it (`eval --run-dir {}`)",
+                    dir.display(),
+                    dir.display()
+                )
+            })?;
+            let speed = meta.global_step as f64 / meta.elapsed_s.max(1e-9);
+            (
+                meta.global_step,
+                meta.best_avg_return,
+                None,
+                0,
+                None,
+                speed,
+                None,
+            )
+        };
+    let row = RunRow {
+        dir: dir.to_path_buf(),
+        seed: exp.train.seed,
+        steps,
+        planned_steps,
+        finished: steps >= planned_steps,
+        max_train_avg,
+        test,
+        test_episodes,
+        checkpoint,
+        steps_per_s,
+        pixels_per_step: exp.pixels_per_step(),
+        parameters,
     };
     Ok(Loaded {
         game: exp.game_name(),
@@ -614,21 +620,15 @@ fn game_markdown(t: &GameTable) -> String {
 /// line, and the paper's final test figure as a dashed line.
 fn row_curve(title: &str, row: &TableRow, out: &Path) -> Result<()> {
     font()?;
-    struct Curve {
-        finished: bool,
-        status: &'static str,
-        seed: u64,
-        steps: u64,
+    struct Curve<'a> {
+        run: &'a RunRow,
         average: Vec<(f64, f64)>,
     }
     let averages: Vec<Curve> = row
         .runs
         .iter()
         .map(|r| Curve {
-            finished: r.averaged(),
-            status: r.status(),
-            seed: r.seed,
-            steps: r.steps,
+            run: r,
             average: moving_average(&read_episodes(&r.dir).unwrap_or_default()),
         })
         .collect();
@@ -639,14 +639,14 @@ fn row_curve(title: &str, row: &TableRow, out: &Path) -> Result<()> {
         .max()
         .unwrap_or(1)
         .max(1) as f64;
-    let finished: Vec<_> = averages.iter().filter(|a| a.finished).collect();
+    let finished: Vec<_> = averages.iter().filter(|a| a.run.averaged()).collect();
     const POINTS: usize = 200;
     let mut band = Vec::new();
     for k in 0..=POINTS {
         let x = x_max * k as f64 / POINTS as f64;
         let values: Vec<f64> = finished
             .iter()
-            .filter(|a| x <= a.steps as f64)
+            .filter(|a| x <= a.run.steps as f64)
             .filter_map(|a| {
                 a.average
                     .iter()
@@ -666,7 +666,7 @@ fn row_curve(title: &str, row: &TableRow, out: &Path) -> Result<()> {
     ys.extend(
         averages
             .iter()
-            .filter(|a| !a.finished)
+            .filter(|a| !a.run.averaged())
             .flat_map(|a| a.average.iter().map(|p| p.1)),
     );
     if let Some(p) = &row.paper {
@@ -716,7 +716,7 @@ fn row_curve(title: &str, row: &TableRow, out: &Path) -> Result<()> {
                 PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(2))
             });
     }
-    for (k, a) in averages.iter().filter(|a| !a.finished).enumerate() {
+    for (k, a) in averages.iter().filter(|a| !a.run.averaged()).enumerate() {
         let color = Palette99::pick(k + 3).to_rgba();
         chart
             .draw_series(LineSeries::new(
@@ -726,9 +726,9 @@ fn row_curve(title: &str, row: &TableRow, out: &Path) -> Result<()> {
             .map_err(|e| pe(out, e))?
             .label(format!(
                 "seed {} ({}, {})",
-                a.seed,
-                a.status,
-                format_steps(a.steps as f64)
+                a.run.seed,
+                a.run.status(),
+                format_steps(a.run.steps as f64)
             ))
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(1))
