@@ -467,6 +467,7 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
             "episodes.jsonl",
             "results.json",
             "learning_curve.png",
+            "update_diagnostics.png",
             "heatmap.png",
             "episode.gif",
         ] {
@@ -538,6 +539,31 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
             .join("catch-gbac-2px12-s3-heatmap.png")
             .is_file()
     );
+    // Both seeds' updates in one diagnostics picture, found under their parent; a folder
+    // without runs, and a run without an update yet, are errors that say so.
+    let out = root.join("diag").join("both.png");
+    let diagnostics = |dirs: &[&Path], out: &Path| {
+        let mut args = vec!["catch".to_owned(), "diagnostics".to_owned()];
+        args.extend(dirs.iter().map(|d| d.display().to_string()));
+        args.extend(["--out".to_owned(), out.display().to_string()]);
+        run(Game::Catch, Cli::try_parse_from(args).unwrap())
+    };
+    diagnostics(&[&root], &out).unwrap();
+    assert!(is_png(&out));
+    let empty = dir.path().join("no-runs");
+    std::fs::create_dir_all(&empty).unwrap();
+    let err = diagnostics(&[&empty], &out).unwrap_err().to_string();
+    assert!(err.contains("no run directory"), "{err}");
+    let fresh = dir.path().join("fresh-run");
+    std::fs::create_dir_all(&fresh).unwrap();
+    std::fs::copy(
+        run_dir.join(gbac::experiment::EXPERIMENT_FILE),
+        fresh.join(gbac::experiment::EXPERIMENT_FILE),
+    )
+    .unwrap();
+    std::fs::write(fresh.join("metrics.jsonl"), "").unwrap();
+    let err = diagnostics(&[&fresh], &out).unwrap_err().to_string();
+    assert!(err.contains("no update in its metrics.jsonl"), "{err}");
 }
 
 fn catch_eval(args: &[&str]) -> gbac::experiment::Result<()> {

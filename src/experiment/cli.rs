@@ -111,6 +111,18 @@ pub enum Command {
         #[arg(long, default_value = "runs/report")]
         out: PathBuf,
     },
+    /// Draw the PPO update's health over training for one or more runs, one colour per run:
+    /// action entropy, approximate KL, fraction of clipped ratios and explained variance
+    /// against steps, from each run's metrics.jsonl (e.g. to set runs of two settings side
+    /// by side).
+    Diagnostics {
+        /// Run directories, or directories holding them.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// The PNG to write.
+        #[arg(long, default_value = "runs/update_diagnostics.png")]
+        out: PathBuf,
+    },
 }
 
 /// One run's settings; unset ones take the game's defaults (the paper's, spec §5), or the
@@ -528,6 +540,7 @@ pub fn run(game: Game, cli: Cli) -> Result<()> {
             run,
         }) => sweep(game, &patch_counts, &sizes, seeds, slurm.as_deref(), &run),
         Some(Command::Report { dirs, out }) => report(&expand(&dirs), &out),
+        Some(Command::Diagnostics { dirs, out }) => diagnostics(&dirs, &out),
     }
 }
 
@@ -874,6 +887,50 @@ fn expand(dirs: &[PathBuf]) -> Vec<PathBuf> {
         walk(dir, 3, &mut out);
     }
     out
+}
+
+/// `diagnostics`: every run under `dirs` in one update-diagnostics PNG, named by its
+/// directory.
+fn diagnostics(dirs: &[PathBuf], out: &Path) -> Result<()> {
+    let runs = expand(dirs);
+    if runs.is_empty() {
+        return Err(format!(
+            "no run directory (one holding {}) in or under {}",
+            super::EXPERIMENT_FILE,
+            dirs.iter()
+                .map(|d| d.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+        .into());
+    }
+    let mut series = Vec::with_capacity(runs.len());
+    for dir in &runs {
+        let metrics = super::report::read_metrics(dir)?;
+        if metrics.is_empty() {
+            return Err(format!(
+                "{}: no update in its metrics.jsonl yet: nothing to draw",
+                dir.display()
+            )
+            .into());
+        }
+        let name = dir.file_name().map_or_else(
+            || dir.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        series.push((name, metrics));
+    }
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .map_err(|e| format!("cannot create {}: {e}", parent.display()))?;
+    }
+    let title = match series.len() {
+        1 => format!("the PPO update over training: {}", series[0].0),
+        n => format!("the PPO update over training: {n} runs"),
+    };
+    super::report::update_diagnostics(&series, &title, out)?;
+    println!("diagnostics: {}", out.display());
+    Ok(())
 }
 
 fn report(dirs: &[PathBuf], out: &Path) -> Result<()> {

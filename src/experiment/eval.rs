@@ -296,7 +296,8 @@ fn play<A: Agent>(
 
 impl Experiment {
     /// Tests the run's best checkpoint for `eval_episodes` episodes and writes
-    /// `results.json`, `learning_curve.png`, `heatmap.png` and `episode.gif` into `dir`.
+    /// `results.json`, `learning_curve.png`, `update_diagnostics.png`, `heatmap.png` and
+    /// `episode.gif` into `dir`.
     ///
     /// # Errors
     /// A run directory without a checkpoint, environment failures.

@@ -5,7 +5,7 @@ use std::path::Path;
 use std::sync::OnceLock;
 
 use gbac_glimpse::{FrameShape, Retina, RetinaConfig};
-use gbac_ppo::{EpisodeRecord, RunDir};
+use gbac_ppo::{EpisodeRecord, Metrics, RunDir};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::colors::colormaps::ViridisRGB;
@@ -82,9 +82,13 @@ pub(super) fn pe(path: &Path, e: impl std::fmt::Debug) -> super::Error {
 /// Reads a run's `episodes.jsonl`; lines that do not parse (a line a crash cut short) are
 /// skipped, and a warning on stderr says how many.
 pub fn read_episodes(dir: &Path) -> Result<Vec<EpisodeRecord>> {
-    let path = RunDir::new(dir).episodes();
-    let (episodes, skipped) =
-        gbac_ppo::read_json_lines(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    read_lines(&RunDir::new(dir).episodes())
+}
+
+/// The records of a JSON-lines file, those that do not parse skipped with a warning.
+fn read_lines<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
+    let (records, skipped) =
+        gbac_ppo::read_json_lines(path).map_err(|e| format!("{}: {e}", path.display()))?;
     if skipped > 0 {
         eprintln!(
             "warning: {}: skipped {skipped} unreadable line{}",
@@ -92,7 +96,7 @@ pub fn read_episodes(dir: &Path) -> Result<Vec<EpisodeRecord>> {
             if skipped == 1 { "" } else { "s" }
         );
     }
-    Ok(episodes)
+    Ok(records)
 }
 
 /// `(step, mean of the last 100 returns)` after each episode.
@@ -109,27 +113,193 @@ pub fn moving_average(episodes: &[EpisodeRecord]) -> Vec<(f64, f64)> {
     out
 }
 
-/// Returns against environment steps on `root`: the caption `(title, size)`, x from 0 to
-/// `x_max`, y over `[y_min, y_max]` padded by 5% (at least 0.5; `[-1, 1]` when there is no
-/// value), the mesh labelled `y_desc`. The learning curves and the report's curves share it.
+/// Reads a run's `metrics.jsonl` (one line per update); lines that do not parse are
+/// skipped, and a warning on stderr says how many.
+pub fn read_metrics(dir: &Path) -> Result<Vec<Metrics>> {
+    read_lines(&RunDir::new(dir).metrics())
+}
+
+/// One panel of [`update_diagnostics`]: what it shows and how it reads a metrics line
+/// (`None` where the line has no finite value).
+struct Panel {
+    title: &'static str,
+    y_desc: &'static str,
+    min_pad: f64,
+    value: fn(&Metrics) -> Option<f64>,
+}
+
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
+/// The smallest approximate KL drawn: its panel is `log10`, and an update can read 0.
+const KL_FLOOR: f64 = 1e-6;
+
+const PANELS: [Panel; 4] = [
+    Panel {
+        title: "action entropy (a Gaussian's falls with its log-std)",
+        y_desc: "entropy (nats)",
+        min_pad: 0.1,
+        value: |m| finite(m.action_entropy),
+    },
+    Panel {
+        title: "action approximate KL, (r - 1) - ln r",
+        y_desc: "log10 KL",
+        min_pad: 0.1,
+        value: |m| finite(m.action_approx_kl).map(|k| k.max(KL_FLOOR).log10()),
+    },
+    Panel {
+        title: "fraction of action ratios clipped",
+        y_desc: "fraction",
+        min_pad: 0.02,
+        value: |m| finite(m.action_clipfrac),
+    },
+    Panel {
+        title: "explained variance of the value function",
+        y_desc: "explained variance",
+        min_pad: 0.05,
+        value: |m| finite(m.explained_variance),
+    },
+];
+
+/// The PPO update's health over training, as one PNG of four panels against environment
+/// steps, one colour per run: the action policy's entropy (for a Gaussian policy `d/2 (1 +
+/// ln 2 pi) + sum log-std`, so a collapsing log-std shows as a falling line), its
+/// approximate KL on a `log10` axis (values under 1e-6 drawn at 1e-6), the fraction of
+/// clipped ratios, and the value function's explained variance. Each run's figures are the
+/// update means of its `metrics.jsonl` ([`read_metrics`]); updates without a finite value
+/// are left out of their panel.
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// let line = |update: u64, kl: f64| {
+///     serde_json::json!({
+///         "update": update, "global_step": update * 256,
+///         "charts/episodic_return": null, "charts/episodic_length": null,
+///         "charts/avg_return_last_100": null, "charts/SPS": 900.0,
+///         "charts/learning_rate": 3e-4, "losses/value_loss": 0.5,
+///         "losses/policy_loss": 0.0, "losses/loc_loss": 0.0,
+///         "losses/action_entropy": 4.0 - update as f64, "losses/loc_entropy": 0.0,
+///         "losses/action_approx_kl": kl, "losses/loc_approx_kl": 0.0,
+///         "losses/action_clipfrac": 0.1, "losses/loc_clipfrac": 0.0,
+///         "losses/explained_variance": null, "losses/grad_norm": 0.1,
+///         "perf/env_s": 0.1, "perf/inference_s": 0.1, "perf/update_s": 0.1,
+///     })
+/// };
+/// let metrics: Vec<gbac_ppo::Metrics> = [line(1, 0.0), line(2, 0.02), line(3, 2.5)]
+///     .into_iter()
+///     .map(|l| serde_json::from_value(l).unwrap())
+///     .collect();
+/// let out = dir.path().join("diagnostics.png");
+/// gbac::experiment::report::update_diagnostics(&[("run".into(), metrics)], "a run", &out)
+///     .unwrap();
+/// assert!(out.metadata().unwrap().len() > 0);
+/// ```
+///
+/// # Errors
+/// Drawing or file errors.
+pub fn update_diagnostics(runs: &[(String, Vec<Metrics>)], title: &str, out: &Path) -> Result<()> {
+    font()?;
+    let root = BitMapBackend::new(out, (1200, 820)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| pe(out, e))?;
+    let (top, body) = root.split_vertically(40);
+    top.draw(&Text::new(
+        title.to_owned(),
+        (15, 10),
+        ("sans-serif", 20).into_font(),
+    ))
+    .map_err(|e| pe(out, e))?;
+    let x_max = runs
+        .iter()
+        .flat_map(|(_, m)| m)
+        .map(|m| m.global_step as f64)
+        .fold(1.0f64, f64::max);
+    for (panel, area) in PANELS.iter().zip(body.split_evenly((2, 2))) {
+        let points: Vec<Vec<(f64, f64)>> = runs
+            .iter()
+            .map(|(_, metrics)| {
+                metrics
+                    .iter()
+                    .filter_map(|m| (panel.value)(m).map(|v| (m.global_step as f64, v)))
+                    .collect()
+            })
+            .collect();
+        let (y_min, y_max) = points
+            .iter()
+            .flatten()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &(_, y)| {
+                (lo.min(y), hi.max(y))
+            });
+        let mut chart = return_chart(
+            &area,
+            out,
+            (panel.title, 16),
+            x_max,
+            (y_min, y_max),
+            panel.min_pad,
+            panel.y_desc,
+        )?;
+        for (k, ((name, _), line)) in runs.iter().zip(points).enumerate() {
+            let color = Palette99::pick(k).to_rgba();
+            chart
+                .draw_series(LineSeries::new(line, color.stroke_width(2)))
+                .map_err(|e| pe(out, e))?
+                .label(name.clone())
+                .legend(move |(x, y)| line_key(x, y, color, 2));
+        }
+        draw_legend(&mut chart, out, 13, SeriesLabelPosition::UpperRight)?;
+    }
+    root.present().map_err(|e| pe(out, e))?;
+    Ok(())
+}
+
+/// A chart against environment steps, as [`return_chart`] makes it.
+pub(super) type StepChart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// A legend's key for a line of `color`, `width` pixels wide.
+pub(super) fn line_key(x: i32, y: i32, color: RGBAColor, width: u32) -> PathElement<(i32, i32)> {
+    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(width))
+}
+
+/// Draws `chart`'s legend at `position` in `size`-point type, on a light box.
+pub(super) fn draw_legend<'a, 'b: 'a>(
+    chart: &mut StepChart<'a, 'b>,
+    out: &Path,
+    size: u32,
+    position: SeriesLabelPosition,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", size))
+        .position(position)
+        .draw()
+        .map_err(|e| pe(out, e))?;
+    Ok(())
+}
+
+/// A chart against environment steps on `root`: the caption `(title, size)`, x from 0 to
+/// `x_max`, y over `[y_min, y_max]` padded by 5% (at least `min_pad`; `[-1, 1]` when there
+/// is no value), the mesh labelled `y_desc`. The learning curves, the report's curves and
+/// the update diagnostics share it.
 pub(super) fn return_chart<'a, 'b>(
     root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
     out: &Path,
     (title, size): (&str, u32),
     x_max: f64,
     (mut y_min, mut y_max): (f64, f64),
+    min_pad: f64,
     y_desc: &str,
-) -> Result<
-    ChartContext<
-        'a,
-        BitMapBackend<'b>,
-        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
-    >,
-> {
+) -> Result<StepChart<'a, 'b>> {
     if !y_min.is_finite() {
         (y_min, y_max) = (-1.0, 1.0);
     }
-    let pad = ((y_max - y_min) * 0.05).max(0.5);
+    let pad = ((y_max - y_min) * 0.05).max(min_pad);
     let mut chart = ChartBuilder::on(root)
         .caption(title, ("sans-serif", size))
         .margin(15)
@@ -182,6 +352,7 @@ pub fn learning_curves(
         (title, size),
         x_max,
         (y_min, y_max),
+        0.5,
         "episode return",
     )?;
     for (k, (name, episodes)) in runs.iter().enumerate() {
@@ -202,18 +373,9 @@ pub fn learning_curves(
             ))
             .map_err(|e| pe(out, e))?
             .label(format!("{name} (100-episode average)"))
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            });
+            .legend(move |(x, y)| line_key(x, y, color, 2));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::LowerRight)
-        .draw()
-        .map_err(|e| pe(out, e))?;
+    draw_legend(&mut chart, out, 14, SeriesLabelPosition::LowerRight)?;
     root.present().map_err(|e| pe(out, e))?;
     Ok(())
 }
@@ -483,8 +645,9 @@ fn test_retina(exp: &Experiment, recording: &Recording) -> Result<Option<Retina>
 }
 
 /// The run's pictures, into `out`: `learning_curve.png` from `dir`'s training episodes
-/// (skipped, with a line that says so, where `dir` has none), and for models with glimpses
-/// `heatmap.png`; `episode.gif` for all.
+/// (skipped, with a line that says so, where `dir` has none), `update_diagnostics.png` from
+/// its `metrics.jsonl` (where it has one), for models with glimpses `heatmap.png`;
+/// `episode.gif` for all.
 pub(super) fn run_images(
     exp: &Experiment,
     dir: &Path,
@@ -502,6 +665,14 @@ pub(super) fn run_images(
             &[(exp.run_name(), episodes)],
             &exp.summary_line(),
             &out.join("learning_curve.png"),
+        )?;
+    }
+    let metrics = read_metrics(dir).unwrap_or_default();
+    if !metrics.is_empty() {
+        update_diagnostics(
+            &[(exp.run_name(), metrics)],
+            &format!("the PPO update over training: {}", exp.summary_line()),
+            &out.join("update_diagnostics.png"),
         )?;
     }
     let retina = test_retina(exp, recording)?;

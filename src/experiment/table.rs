@@ -17,7 +17,9 @@ use std::sync::OnceLock;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::report::{font, format_steps, moving_average, pe, read_episodes, return_chart};
+use super::report::{
+    draw_legend, font, format_steps, line_key, moving_average, pe, read_episodes, return_chart,
+};
 use super::results::{RESULTS_FILE, Results, mean_std};
 use super::{Experiment, Result};
 use gbac_ppo::{Checkpoint, RunDir};
@@ -685,6 +687,7 @@ fn row_curve(title: &str, row: &TableRow, out: &Path) -> Result<()> {
         (title, 18),
         x_max,
         y_range,
+        0.5,
         "100-episode average return",
     )?;
     let blue = RGBColor(31, 119, 180);
@@ -712,9 +715,7 @@ fn row_curve(title: &str, row: &TableRow, out: &Path) -> Result<()> {
             ))
             .map_err(|e| pe(out, e))?
             .label("mean over the runs that reached the step")
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(2))
-            });
+            .legend(move |(x, y)| line_key(x, y, blue.to_rgba(), 2));
     }
     for (k, a) in averages.iter().filter(|a| !a.run.averaged()).enumerate() {
         let color = Palette99::pick(k + 3).to_rgba();
@@ -730,9 +731,7 @@ fn row_curve(title: &str, row: &TableRow, out: &Path) -> Result<()> {
                 a.run.status(),
                 format_steps(a.run.steps as f64)
             ))
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(1))
-            });
+            .legend(move |(x, y)| line_key(x, y, color, 1));
     }
     if let Some(p) = &row.paper {
         let red = RGBColor(200, 30, 30);
@@ -745,16 +744,9 @@ fn row_curve(title: &str, row: &TableRow, out: &Path) -> Result<()> {
             .draw_series(dashes)
             .map_err(|e| pe(out, e))?
             .label(format!("the paper's test avg. {:.2}", p.test[0]))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(2)));
+            .legend(move |(x, y)| line_key(x, y, red.to_rgba(), 2));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::LowerRight)
-        .draw()
-        .map_err(|e| pe(out, e))?;
+    draw_legend(&mut chart, out, 14, SeriesLabelPosition::LowerRight)?;
     root.present().map_err(|e| pe(out, e))?;
     Ok(())
 }
