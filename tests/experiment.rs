@@ -377,6 +377,16 @@ fn bad_settings_are_clear_errors() {
             .contains("not a gbac run directory")
     );
     assert!(write_report(&[dir.path().to_path_buf()], &dir.path().join("r")).is_err());
+    // `report` and `diagnostics` on a folder without runs say so, naming the folder.
+    for command in ["report", "diagnostics"] {
+        let folder = dir.path().to_str().unwrap();
+        let cli = Cli::try_parse_from(["catch", command, folder]).unwrap();
+        let err = run(Game::Catch, cli).unwrap_err().to_string();
+        assert!(
+            err.contains("no run directory") && err.contains(folder),
+            "{command}: {err}"
+        );
+    }
 }
 
 #[test]
@@ -539,8 +549,8 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
             .join("catch-gbac-2px12-s3-heatmap.png")
             .is_file()
     );
-    // Both seeds' updates in one diagnostics picture, found under their parent; a folder
-    // without runs, and a run without an update yet, are errors that say so.
+    // Both seeds' updates in one diagnostics picture, found under their parent; a run
+    // without an update yet is an error that says so (a folder without runs: above).
     let out = root.join("diag").join("both.png");
     let diagnostics = |dirs: &[&Path], out: &Path| {
         let mut args = vec!["catch".to_owned(), "diagnostics".to_owned()];
@@ -550,10 +560,6 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
     };
     diagnostics(&[&root], &out).unwrap();
     assert!(is_png(&out));
-    let empty = dir.path().join("no-runs");
-    std::fs::create_dir_all(&empty).unwrap();
-    let err = diagnostics(&[&empty], &out).unwrap_err().to_string();
-    assert!(err.contains("no run directory"), "{err}");
     let fresh = dir.path().join("fresh-run");
     std::fs::create_dir_all(&fresh).unwrap();
     std::fs::copy(

@@ -539,8 +539,8 @@ pub fn run(game: Game, cli: Cli) -> Result<()> {
             slurm,
             run,
         }) => sweep(game, &patch_counts, &sizes, seeds, slurm.as_deref(), &run),
-        Some(Command::Report { dirs, out }) => report(&expand(&dirs), &out),
-        Some(Command::Diagnostics { dirs, out }) => diagnostics(&dirs, &out),
+        Some(Command::Report { dirs, out }) => report(&expand(&dirs)?, &out),
+        Some(Command::Diagnostics { dirs, out }) => diagnostics(&expand(&dirs)?, &out),
     }
 }
 
@@ -859,8 +859,8 @@ fn run_all(
 }
 
 /// Run directories among `dirs`: each one with `experiment.json`, or those below it (up to
-/// three levels down, in name order).
-fn expand(dirs: &[PathBuf]) -> Vec<PathBuf> {
+/// three levels down, in name order); an error that names `dirs` where there is none.
+fn expand(dirs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     fn walk(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) {
         if dir.join(super::EXPERIMENT_FILE).is_file() {
             out.push(dir.to_path_buf());
@@ -886,14 +886,7 @@ fn expand(dirs: &[PathBuf]) -> Vec<PathBuf> {
     for dir in dirs {
         walk(dir, 3, &mut out);
     }
-    out
-}
-
-/// `diagnostics`: every run under `dirs` in one update-diagnostics PNG, named by its
-/// directory.
-fn diagnostics(dirs: &[PathBuf], out: &Path) -> Result<()> {
-    let runs = expand(dirs);
-    if runs.is_empty() {
+    if out.is_empty() {
         return Err(format!(
             "no run directory (one holding {}) in or under {}",
             super::EXPERIMENT_FILE,
@@ -904,8 +897,14 @@ fn diagnostics(dirs: &[PathBuf], out: &Path) -> Result<()> {
         )
         .into());
     }
+    Ok(out)
+}
+
+/// `diagnostics`: the runs `runs` in one update-diagnostics PNG, each named by its
+/// directory.
+fn diagnostics(runs: &[PathBuf], out: &Path) -> Result<()> {
     let mut series = Vec::with_capacity(runs.len());
-    for dir in &runs {
+    for dir in runs {
         let metrics = super::report::read_metrics(dir)?;
         if metrics.is_empty() {
             return Err(format!(
@@ -924,11 +923,11 @@ fn diagnostics(dirs: &[PathBuf], out: &Path) -> Result<()> {
         std::fs::create_dir_all(parent)
             .map_err(|e| format!("cannot create {}: {e}", parent.display()))?;
     }
-    let title = match series.len() {
-        1 => format!("the PPO update over training: {}", series[0].0),
-        n => format!("the PPO update over training: {n} runs"),
+    let about = match series.len() {
+        1 => series[0].0.clone(),
+        n => format!("{n} runs"),
     };
-    super::report::update_diagnostics(&series, &title, out)?;
+    super::report::update_diagnostics(&series, &about, out)?;
     println!("diagnostics: {}", out.display());
     Ok(())
 }

@@ -163,7 +163,7 @@ const PANELS: [Panel; 4] = [
 ];
 
 /// The PPO update's health over training, as one PNG of four panels against environment
-/// steps, one colour per run: the action policy's entropy (for a Gaussian policy `d/2 (1 +
+/// steps under the title "the PPO update over training: `about`", one colour per run: the action policy's entropy (for a Gaussian policy `d/2 (1 +
 /// ln 2 pi) + sum log-std`, so a collapsing log-std shows as a falling line), its
 /// approximate KL on a `log10` axis (values under 1e-6 drawn at 1e-6), the fraction of
 /// clipped ratios, and the value function's explained variance. Each run's figures are the
@@ -198,13 +198,13 @@ const PANELS: [Panel; 4] = [
 ///
 /// # Errors
 /// Drawing or file errors.
-pub fn update_diagnostics(runs: &[(String, Vec<Metrics>)], title: &str, out: &Path) -> Result<()> {
+pub fn update_diagnostics(runs: &[(String, Vec<Metrics>)], about: &str, out: &Path) -> Result<()> {
     font()?;
     let root = BitMapBackend::new(out, (1200, 820)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| pe(out, e))?;
     let (top, body) = root.split_vertically(40);
     top.draw(&Text::new(
-        title.to_owned(),
+        format!("the PPO update over training: {about}"),
         (15, 10),
         ("sans-serif", 20).into_font(),
     ))
@@ -668,10 +668,15 @@ pub(super) fn run_images(
         )?;
     }
     let metrics = read_metrics(dir).unwrap_or_default();
-    if !metrics.is_empty() {
+    if metrics.is_empty() {
+        println!(
+            "no updates in {}: update_diagnostics.png not drawn",
+            RunDir::new(dir).metrics().display()
+        );
+    } else {
         update_diagnostics(
             &[(exp.run_name(), metrics)],
-            &format!("the PPO update over training: {}", exp.summary_line()),
+            &exp.summary_line(),
             &out.join("update_diagnostics.png"),
         )?;
     }
