@@ -334,3 +334,73 @@ fn report_writes_the_papers_table_over_finished_runs_and_marks_the_unfinished() 
         }
     }
 }
+
+#[test]
+fn runs_of_other_settings_are_rows_of_their_own_named_by_what_differs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path();
+    let plan = pong(Algo::Gbac, 1, false).train.steps_to_train();
+    // Two seeds of the defaults, one of them on other update shards (that parts no rows),
+    // and two seeds with a KL stop: two rows, each its own mean, never one mean over four.
+    let sharded = {
+        let mut exp = pong(Algo::Gbac, 2, false);
+        exp.train.update_shards = 2;
+        exp.eval_episodes = 10;
+        exp
+    };
+    let kl = |seed| {
+        let mut exp = pong(Algo::Gbac, seed, false);
+        exp.train.target_kl = Some(0.03);
+        exp
+    };
+    let dirs = vec![
+        run(
+            root,
+            "d1",
+            &pong(Algo::Gbac, 1, false),
+            plan,
+            19.0,
+            (18.0, 2.0),
+        ),
+        run(root, "d2", &sharded, plan, 21.0, (20.0, 1.0)),
+        run(root, "k1", &kl(1), plan, 10.0, (9.0, 1.0)),
+        run(root, "k2", &kl(2), plan, 12.0, (11.0, 1.0)),
+    ];
+    let report = build_report(&dirs).unwrap();
+    let rows: Vec<_> = report.games[0]
+        .rows
+        .iter()
+        .filter(|r| r.algo == "gbac" && r.input == "3p x 40")
+        .collect();
+    let named: Vec<(Option<&str>, Vec<u64>, [f64; 2])> = rows
+        .iter()
+        .map(|r| {
+            let over = r.gbac.as_ref().unwrap();
+            (r.settings.as_deref(), over.seeds.clone(), over.test)
+        })
+        .collect();
+    assert_eq!(
+        named,
+        [
+            (Some("target_kl 0.03"), vec![1, 2], [10.0, 1.0]),
+            (Some("target_kl none"), vec![1, 2], [19.0, 1.0]),
+        ]
+    );
+    // Both stand beside the paper's figure, named in the table, each with its own curve.
+    assert!(rows.iter().all(|r| r.paper.is_some()));
+    let out = root.join("report");
+    let md = std::fs::read_to_string(write_report(&dirs, &out).unwrap()).unwrap();
+    assert!(
+        md.contains("| GBAC, target_kl 0.03 | 3p x 40 | 20.06 +- 0.44 | 19.82 +- 0.88 | 2 runs (seeds 1, 2), 10k | +11.00 +- 1.00 | +10.00 +- 1.00 |"),
+        "{md}"
+    );
+    assert!(md.contains("| GBAC, target_kl none | 3p x 40 |"), "{md}");
+    for curve in [
+        "pong-gbac-3px40-target_kl-0.03-curve.png",
+        "pong-gbac-3px40-target_kl-none-curve.png",
+    ] {
+        assert!(out.join(curve).is_file(), "{curve}: {md}");
+        assert!(md.contains(&format!("![learning curve]({curve})")), "{md}");
+    }
+    assert!(md.contains("### GBAC, 3p x 40 (target_kl 0.03)"), "{md}");
+}

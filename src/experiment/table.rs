@@ -8,6 +8,13 @@
 //! have a `results.json`); any other run is a row of its own, marked unfinished or not
 //! tested, and never averaged in. A run without `results.json` (still training, or never
 //! tested) is read from its latest checkpoint: its steps and best training average.
+//!
+//! Runs share a row only when they share their settings: everything in `experiment.json`
+//! but the seed and what changes how a run computes, not what it learns (its device, update
+//! shards, act parts and test episodes). Runs of one model and input with other settings
+//! (another plan, no KL stop, another learning rate) are rows of their own, each named by
+//! the settings that differ (`total_timesteps 300000, target_kl none`), so that a mean never
+//! mixes two settings.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -156,6 +163,78 @@ impl Input {
     }
 }
 
+/// Fields of `experiment.json` (dotted paths) that change how a run computes, not what it
+/// learns, and so do not part runs into rows: the seed (a row is over seeds), the device,
+/// the update's shards and the rollout's act parts (the same algorithm; at most the last
+/// bits differ) and the test's episode count (each run's own is in its results).
+const NOT_SETTINGS: [&str; 5] = [
+    "train.seed",
+    "device",
+    "eval_episodes",
+    "train.update_shards",
+    "train.act_parts",
+];
+
+/// A run's settings: its experiment's fields by dotted path (`train.target_kl`), without
+/// [`NOT_SETTINGS`].
+fn settings_of(exp: &Experiment) -> Result<BTreeMap<String, serde_json::Value>> {
+    fn flatten(path: &str, v: serde_json::Value, out: &mut BTreeMap<String, serde_json::Value>) {
+        match v {
+            serde_json::Value::Object(fields) => {
+                for (k, v) in fields {
+                    let path = if path.is_empty() {
+                        k
+                    } else {
+                        format!("{path}.{k}")
+                    };
+                    flatten(&path, v, out);
+                }
+            }
+            other => {
+                out.insert(path.to_string(), other);
+            }
+        }
+    }
+    let mut settings = BTreeMap::new();
+    flatten("", serde_json::to_value(exp)?, &mut settings);
+    for k in NOT_SETTINGS {
+        settings.remove(k);
+    }
+    Ok(settings)
+}
+
+/// Names each of `settings` (one model and input's distinct settings) by the fields in which
+/// they differ, `name value` joined by commas (`train.` left off, `null` as `none`); `None`
+/// for all when there is only one.
+fn settings_labels(settings: &[&BTreeMap<String, serde_json::Value>]) -> Vec<Option<String>> {
+    if settings.len() < 2 {
+        return vec![None; settings.len()];
+    }
+    let keys: std::collections::BTreeSet<&String> =
+        settings.iter().flat_map(|s| s.keys()).collect();
+    let differ: Vec<&String> = keys
+        .into_iter()
+        .filter(|k| settings.iter().any(|s| s.get(*k) != settings[0].get(*k)))
+        .collect();
+    settings
+        .iter()
+        .map(|s| {
+            let parts: Vec<String> = differ
+                .iter()
+                .map(|k| {
+                    let value = match s.get(*k) {
+                        None | Some(serde_json::Value::Null) => "none".to_string(),
+                        Some(serde_json::Value::String(v)) => v.clone(),
+                        Some(v) => v.to_string(),
+                    };
+                    format!("{} {value}", k.strip_prefix("train.").unwrap_or(k))
+                })
+                .collect();
+            Some(parts.join(", "))
+        })
+        .collect()
+}
+
 /// The paper's order of models: PPO, PPO+LSTM, GBAC, PPO Random.
 fn algo_rank(algo: &str) -> usize {
     ["ppo", "ppo-lstm", "gbac", "ppo-random"]
@@ -251,7 +330,12 @@ pub struct TableRow {
     pub curve: Option<String>,
     /// The first run's glimpse heatmap and test-episode GIF, copied beside the report.
     pub pictures: Vec<String>,
-    /// The input's part of file names.
+    /// What sets this row's runs apart from the other rows of its model and input, the
+    /// differing settings as `name value` (`total_timesteps 300000, target_kl none`); none
+    /// when the model and input have one setting.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub settings: Option<String>,
+    /// The input's (and settings') part of file names.
     #[serde(skip)]
     slug: String,
 }
@@ -278,12 +362,13 @@ pub struct Report {
     pub skipped: Vec<String>,
 }
 
-/// A run directory read: its game, env id, model, input, full frame and row.
+/// A run directory read: its game, env id, model, input, settings, full frame and row.
 struct Loaded {
     game: String,
     env_id: String,
     algo: String,
     input: Input,
+    settings: BTreeMap<String, serde_json::Value>,
     full: (usize, usize),
     row: RunRow,
 }
@@ -345,6 +430,7 @@ fn run_row(dir: &Path) -> Result<Loaded> {
         env_id: exp.env_id().into(),
         algo: exp.algo.name().into(),
         input: Input::of(&exp),
+        settings: settings_of(&exp)?,
         full: (full.height, full.width),
         row,
     })
@@ -374,18 +460,24 @@ fn over_runs(runs: &[&RunRow]) -> Option<OverRuns> {
 /// None of `dirs` is a run (an `experiment.json` with a `results.json` or a checkpoint).
 pub fn build_report(dirs: &[PathBuf]) -> Result<Report> {
     let mut skipped = Vec::new();
-    type Rows = BTreeMap<(usize, String, Input), Vec<RunRow>>;
-    // game -> (env id, full frame, (model, input) -> runs)
+    type Settings = BTreeMap<String, serde_json::Value>;
+    // (model's rank, model, input, settings as canonical JSON) -> (settings, runs)
+    type Rows = BTreeMap<(usize, String, Input, String), (Settings, Vec<RunRow>)>;
+    // game -> (env id, full frame, rows)
     let mut games: BTreeMap<String, (String, (usize, usize), Rows)> = BTreeMap::new();
     for dir in dirs {
         match run_row(dir) {
-            Ok(l) => games
-                .entry(l.game)
-                .or_insert_with(|| (l.env_id, l.full, Rows::new()))
-                .2
-                .entry((algo_rank(&l.algo), l.algo, l.input))
-                .or_default()
-                .push(l.row),
+            Ok(l) => {
+                let key = serde_json::to_string(&l.settings)?;
+                games
+                    .entry(l.game)
+                    .or_insert_with(|| (l.env_id, l.full, Rows::new()))
+                    .2
+                    .entry((algo_rank(&l.algo), l.algo, l.input, key))
+                    .or_insert_with(|| (l.settings, Vec::new()))
+                    .1
+                    .push(l.row)
+            }
             Err(e) => skipped.push(format!("`{}`: {e}", dir.display())),
         }
     }
@@ -397,23 +489,52 @@ pub fn build_report(dirs: &[PathBuf]) -> Result<Report> {
         .into());
     }
     let mut tables = Vec::new();
-    for (game, (env_id, full, mut rows)) in games {
+    for (game, (env_id, full, rows)) in games {
+        // Each model and input's settings, named by what differs among them.
+        let mut rows: Vec<(String, Input, Option<String>, Vec<RunRow>)> = {
+            let mut labelled = Vec::new();
+            let mut rows = rows.into_iter().peekable();
+            while let Some(((_, algo, input, _), first)) = rows.next() {
+                let mut group = vec![first];
+                while let Some((_, more)) =
+                    rows.next_if(|((_, a, i, _), _)| *a == algo && *i == input)
+                {
+                    group.push(more);
+                }
+                let labels = settings_labels(&group.iter().map(|g| &g.0).collect::<Vec<_>>());
+                for ((_, runs), label) in group.into_iter().zip(labels) {
+                    labelled.push((algo.clone(), input.clone(), label, runs));
+                }
+            }
+            labelled
+        };
         let paper = paper_tables().iter().find(|p| p.game == game);
         let mut table = Vec::new();
-        // The paper's rows first, in its order, with gbac's runs where there are some.
+        // The paper's rows first, in its order, with gbac's runs where there are some (a
+        // row per setting).
         if let Some(paper) = paper {
             for p in &paper.rows {
-                let key = rows
-                    .keys()
-                    .find(|(_, algo, input)| *algo == p.algo && input.matches(p))
-                    .cloned();
-                let runs = key.and_then(|k| rows.remove(&k)).unwrap_or_default();
-                let input = Input::of_paper(p, full);
-                table.push(table_row(&p.algo, &input, Some(p.clone()), runs));
+                let (matched, rest): (Vec<_>, Vec<_>) = rows
+                    .into_iter()
+                    .partition(|(algo, input, _, _)| *algo == p.algo && input.matches(p));
+                rows = rest;
+                if matched.is_empty() {
+                    let input = Input::of_paper(p, full);
+                    table.push(table_row(
+                        &p.algo,
+                        &input,
+                        None,
+                        Some(p.clone()),
+                        Vec::new(),
+                    ));
+                }
+                for (algo, input, label, runs) in matched {
+                    table.push(table_row(&algo, &input, label, Some(p.clone()), runs));
+                }
             }
         }
-        for ((_, algo, input), runs) in rows {
-            table.push(table_row(&algo, &input, None, runs));
+        for (algo, input, label, runs) in rows {
+            table.push(table_row(&algo, &input, label, None, runs));
         }
         tables.push(GameTable {
             game,
@@ -431,11 +552,30 @@ pub fn build_report(dirs: &[PathBuf]) -> Result<Report> {
 fn table_row(
     algo: &str,
     input: &Input,
+    settings: Option<String>,
     paper: Option<PaperRow>,
     mut runs: Vec<RunRow>,
 ) -> TableRow {
     runs.sort_by_key(|r| (r.seed, r.dir.clone()));
     let averaged: Vec<&RunRow> = runs.iter().filter(|r| r.averaged()).collect();
+    let slug = match &settings {
+        // The settings' words, as a file name can hold them.
+        Some(s) => {
+            let words: String = s
+                .chars()
+                .map(|c| {
+                    if c.is_ascii_alphanumeric() || c == '.' || c == '_' {
+                        c
+                    } else {
+                        '-'
+                    }
+                })
+                .collect();
+            let words: Vec<&str> = words.split('-').filter(|w| !w.is_empty()).collect();
+            format!("{}-{}", input.slug(), words.join("-"))
+        }
+        None => input.slug(),
+    };
     TableRow {
         algo: algo.into(),
         input: input.name(),
@@ -444,7 +584,8 @@ fn table_row(
         runs,
         curve: None,
         pictures: Vec::new(),
-        slug: input.slug(),
+        settings,
+        slug,
     }
 }
 
@@ -460,6 +601,14 @@ fn steps_name(steps: u64) -> String {
     format_steps(steps as f64)
 }
 
+/// A row's model, input and settings (where they part it from others), as headings name it.
+fn row_title(row: &TableRow) -> String {
+    match &row.settings {
+        Some(settings) => format!("{}, {} ({settings})", model_name(&row.algo), row.input),
+        None => format!("{}, {}", model_name(&row.algo), row.input),
+    }
+}
+
 /// The markdown of one game's table and its runs.
 fn game_markdown(t: &GameTable) -> String {
     let mut md = String::new();
@@ -473,12 +622,13 @@ fn game_markdown(t: &GameTable) -> String {
         let (pt, pe) = row.paper.as_ref().map_or(("-".into(), "-".into()), |p| {
             (paper_pm(p.max_train_avg), paper_pm(p.test))
         });
-        let model = model_name(&row.algo).to_string()
-            + if row.paper.is_none() {
-                " (not in the paper)"
-            } else {
-                ""
-            };
+        let mut model = model_name(&row.algo).to_string();
+        if let Some(settings) = &row.settings {
+            let _ = write!(model, ", {settings}");
+        }
+        if row.paper.is_none() {
+            model += " (not in the paper)";
+        }
         match &row.gbac {
             Some(g) => {
                 let steps: Vec<u64> = row
@@ -598,12 +748,7 @@ fn game_markdown(t: &GameTable) -> String {
     md += "\n";
     for row in &t.rows {
         if let Some(curve) = &row.curve {
-            let _ = writeln!(
-                md,
-                "### {}, {}\n\n![learning curve]({curve})\n",
-                model_name(&row.algo),
-                row.input
-            );
+            let _ = writeln!(md, "### {}\n\n![learning curve]({curve})\n", row_title(row));
             for picture in &row.pictures {
                 let what = if picture.ends_with(".gif") {
                     "test episode"
@@ -769,7 +914,7 @@ pub fn write_report(dirs: &[PathBuf], out: &Path) -> Result<PathBuf> {
                 continue;
             }
             let file = format!("{}-{}-{}-curve.png", t.game, row.algo, row.slug);
-            let title = format!("{}: {}, {}", t.game, model_name(&row.algo), row.input);
+            let title = format!("{}: {}", t.game, row_title(row));
             row_curve(&title, row, &out.join(&file))?;
             row.curve = Some(file);
             let first = &row.runs[0];
