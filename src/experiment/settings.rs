@@ -412,6 +412,41 @@ impl Experiment {
         Ok(())
     }
 
+    /// Every setting as `experiment.json` holds it, by dotted path (`train.target_kl`), in
+    /// field order: what a resume and a report compare runs by.
+    ///
+    /// ```
+    /// use gbac::experiment::{Algo, Experiment, Game};
+    ///
+    /// let fields = Experiment::new(Game::Pong, Algo::Gbac).fields();
+    /// let seed = fields.iter().find(|(path, _)| path == "train.seed").unwrap();
+    /// assert_eq!(seed.1, serde_json::json!(1));
+    /// ```
+    pub fn fields(&self) -> Vec<(String, serde_json::Value)> {
+        fn leaves(path: &str, v: serde_json::Value, out: &mut Vec<(String, serde_json::Value)>) {
+            match v {
+                serde_json::Value::Object(map) => {
+                    for (k, v) in map {
+                        let path = if path.is_empty() {
+                            k
+                        } else {
+                            format!("{path}.{k}")
+                        };
+                        leaves(&path, v, out);
+                    }
+                }
+                v => out.push((path.to_owned(), v)),
+            }
+        }
+        let mut out = Vec::new();
+        leaves(
+            "",
+            serde_json::to_value(self).expect("experiments serialise"),
+            &mut out,
+        );
+        out
+    }
+
     /// How `other` differs from this saved run in what a resume cannot change (anything but
     /// [`RESUMABLE`]): one `--flag (the run has A, given B)` per field, in field order.
     ///
@@ -429,33 +464,9 @@ impl Experiment {
     /// );
     /// ```
     pub fn resume_conflicts(&self, other: &Experiment) -> Vec<String> {
-        fn leaves(path: &str, v: serde_json::Value, out: &mut Vec<(String, serde_json::Value)>) {
-            match v {
-                serde_json::Value::Object(map) => {
-                    for (k, v) in map {
-                        let path = if path.is_empty() {
-                            k
-                        } else {
-                            format!("{path}.{k}")
-                        };
-                        leaves(&path, v, out);
-                    }
-                }
-                v => out.push((path.to_owned(), v)),
-            }
-        }
-        let fields = |e: &Experiment| {
-            let mut out = Vec::new();
-            leaves(
-                "",
-                serde_json::to_value(e).expect("experiments serialise"),
-                &mut out,
-            );
-            out
-        };
-        fields(self)
+        self.fields()
             .into_iter()
-            .zip(fields(other))
+            .zip(other.fields())
             .filter_map(|((path, before), (_, after))| {
                 let name = path.rsplit('.').next().unwrap_or(&path);
                 (before != after && !RESUMABLE.contains(&name)).then(|| {

@@ -175,38 +175,22 @@ const NOT_SETTINGS: [&str; 5] = [
     "train.act_parts",
 ];
 
-/// A run's settings: its experiment's fields by dotted path (`train.target_kl`), without
-/// [`NOT_SETTINGS`].
-fn settings_of(exp: &Experiment) -> Result<BTreeMap<String, serde_json::Value>> {
-    fn flatten(path: &str, v: serde_json::Value, out: &mut BTreeMap<String, serde_json::Value>) {
-        match v {
-            serde_json::Value::Object(fields) => {
-                for (k, v) in fields {
-                    let path = if path.is_empty() {
-                        k
-                    } else {
-                        format!("{path}.{k}")
-                    };
-                    flatten(&path, v, out);
-                }
-            }
-            other => {
-                out.insert(path.to_string(), other);
-            }
-        }
-    }
-    let mut settings = BTreeMap::new();
-    flatten("", serde_json::to_value(exp)?, &mut settings);
-    for k in NOT_SETTINGS {
-        settings.remove(k);
-    }
-    Ok(settings)
+/// A run's settings, what parts runs into rows: its [`Experiment::fields`] without
+/// [`NOT_SETTINGS`], each value as its JSON text (so that settings compare and order).
+type Settings = BTreeMap<String, String>;
+
+fn settings_of(exp: &Experiment) -> Settings {
+    exp.fields()
+        .into_iter()
+        .filter(|(path, _)| !NOT_SETTINGS.contains(&path.as_str()))
+        .map(|(path, value)| (path, value.to_string()))
+        .collect()
 }
 
 /// Names each of `settings` (one model and input's distinct settings) by the fields in which
 /// they differ, `name value` joined by commas (`train.` left off, `null` as `none`); `None`
 /// for all when there is only one.
-fn settings_labels(settings: &[&BTreeMap<String, serde_json::Value>]) -> Vec<Option<String>> {
+fn settings_labels(settings: &[&Settings]) -> Vec<Option<String>> {
     if settings.len() < 2 {
         return vec![None; settings.len()];
     }
@@ -222,10 +206,10 @@ fn settings_labels(settings: &[&BTreeMap<String, serde_json::Value>]) -> Vec<Opt
             let parts: Vec<String> = differ
                 .iter()
                 .map(|k| {
-                    let value = match s.get(*k) {
-                        None | Some(serde_json::Value::Null) => "none".to_string(),
-                        Some(serde_json::Value::String(v)) => v.clone(),
-                        Some(v) => v.to_string(),
+                    let value = match s.get(*k).map(String::as_str) {
+                        None | Some("null") => "none".to_string(),
+                        Some(json) => serde_json::from_str::<String>(json)
+                            .unwrap_or_else(|_| json.to_string()),
                     };
                     format!("{} {value}", k.strip_prefix("train.").unwrap_or(k))
                 })
@@ -368,7 +352,7 @@ struct Loaded {
     env_id: String,
     algo: String,
     input: Input,
-    settings: BTreeMap<String, serde_json::Value>,
+    settings: Settings,
     full: (usize, usize),
     row: RunRow,
 }
@@ -430,7 +414,7 @@ fn run_row(dir: &Path) -> Result<Loaded> {
         env_id: exp.env_id().into(),
         algo: exp.algo.name().into(),
         input: Input::of(&exp),
-        settings: settings_of(&exp)?,
+        settings: settings_of(&exp),
         full: (full.height, full.width),
         row,
     })
@@ -460,24 +444,21 @@ fn over_runs(runs: &[&RunRow]) -> Option<OverRuns> {
 /// None of `dirs` is a run (an `experiment.json` with a `results.json` or a checkpoint).
 pub fn build_report(dirs: &[PathBuf]) -> Result<Report> {
     let mut skipped = Vec::new();
-    type Settings = BTreeMap<String, serde_json::Value>;
-    // (model's rank, model, input, settings as canonical JSON) -> (settings, runs)
-    type Rows = BTreeMap<(usize, String, Input, String), (Settings, Vec<RunRow>)>;
+    // (model's rank, model, input) -> settings -> runs
+    type Rows = BTreeMap<(usize, String, Input), BTreeMap<Settings, Vec<RunRow>>>;
     // game -> (env id, full frame, rows)
     let mut games: BTreeMap<String, (String, (usize, usize), Rows)> = BTreeMap::new();
     for dir in dirs {
         match run_row(dir) {
-            Ok(l) => {
-                let key = serde_json::to_string(&l.settings)?;
-                games
-                    .entry(l.game)
-                    .or_insert_with(|| (l.env_id, l.full, Rows::new()))
-                    .2
-                    .entry((algo_rank(&l.algo), l.algo, l.input, key))
-                    .or_insert_with(|| (l.settings, Vec::new()))
-                    .1
-                    .push(l.row)
-            }
+            Ok(l) => games
+                .entry(l.game)
+                .or_insert_with(|| (l.env_id, l.full, Rows::new()))
+                .2
+                .entry((algo_rank(&l.algo), l.algo, l.input))
+                .or_default()
+                .entry(l.settings)
+                .or_default()
+                .push(l.row),
             Err(e) => skipped.push(format!("`{}`: {e}", dir.display())),
         }
     }
@@ -488,53 +469,51 @@ pub fn build_report(dirs: &[PathBuf]) -> Result<Report> {
         )
         .into());
     }
+    // A row per setting of a model and input, each named by what differs among them.
+    fn rows_of(
+        algo: &str,
+        input: &Input,
+        paper: Option<&PaperRow>,
+        by_settings: BTreeMap<Settings, Vec<RunRow>>,
+    ) -> Vec<TableRow> {
+        let labels = settings_labels(&by_settings.keys().collect::<Vec<_>>());
+        by_settings
+            .into_values()
+            .zip(labels)
+            .map(|(runs, label)| table_row(algo, input, label, paper.cloned(), runs))
+            .collect()
+    }
     let mut tables = Vec::new();
-    for (game, (env_id, full, rows)) in games {
-        // Each model and input's settings, named by what differs among them.
-        let mut rows: Vec<(String, Input, Option<String>, Vec<RunRow>)> = {
-            let mut labelled = Vec::new();
-            let mut rows = rows.into_iter().peekable();
-            while let Some(((_, algo, input, _), first)) = rows.next() {
-                let mut group = vec![first];
-                while let Some((_, more)) =
-                    rows.next_if(|((_, a, i, _), _)| *a == algo && *i == input)
-                {
-                    group.push(more);
-                }
-                let labels = settings_labels(&group.iter().map(|g| &g.0).collect::<Vec<_>>());
-                for ((_, runs), label) in group.into_iter().zip(labels) {
-                    labelled.push((algo.clone(), input.clone(), label, runs));
-                }
-            }
-            labelled
-        };
+    for (game, (env_id, full, mut rows)) in games {
         let paper = paper_tables().iter().find(|p| p.game == game);
         let mut table = Vec::new();
         // The paper's rows first, in its order, with gbac's runs where there are some (a
         // row per setting).
         if let Some(paper) = paper {
             for p in &paper.rows {
-                let (matched, rest): (Vec<_>, Vec<_>) = rows
-                    .into_iter()
-                    .partition(|(algo, input, _, _)| *algo == p.algo && input.matches(p));
-                rows = rest;
-                if matched.is_empty() {
-                    let input = Input::of_paper(p, full);
-                    table.push(table_row(
-                        &p.algo,
-                        &input,
-                        None,
-                        Some(p.clone()),
-                        Vec::new(),
-                    ));
-                }
-                for (algo, input, label, runs) in matched {
-                    table.push(table_row(&algo, &input, label, Some(p.clone()), runs));
+                let key = rows
+                    .keys()
+                    .find(|(_, algo, input)| *algo == p.algo && input.matches(p))
+                    .cloned();
+                match key.and_then(|k| rows.remove(&k).map(|runs| (k, runs))) {
+                    Some(((_, algo, input), runs)) => {
+                        table.extend(rows_of(&algo, &input, Some(p), runs));
+                    }
+                    None => {
+                        let input = Input::of_paper(p, full);
+                        table.push(table_row(
+                            &p.algo,
+                            &input,
+                            None,
+                            Some(p.clone()),
+                            Vec::new(),
+                        ));
+                    }
                 }
             }
         }
-        for (algo, input, label, runs) in rows {
-            table.push(table_row(&algo, &input, label, None, runs));
+        for ((_, algo, input), runs) in rows {
+            table.extend(rows_of(&algo, &input, None, runs));
         }
         tables.push(GameTable {
             game,
@@ -558,20 +537,13 @@ fn table_row(
 ) -> TableRow {
     runs.sort_by_key(|r| (r.seed, r.dir.clone()));
     let averaged: Vec<&RunRow> = runs.iter().filter(|r| r.averaged()).collect();
+    // The settings' words, as a file name can hold them.
     let slug = match &settings {
-        // The settings' words, as a file name can hold them.
         Some(s) => {
-            let words: String = s
-                .chars()
-                .map(|c| {
-                    if c.is_ascii_alphanumeric() || c == '.' || c == '_' {
-                        c
-                    } else {
-                        '-'
-                    }
-                })
+            let words: Vec<&str> = s
+                .split(|c: char| !(c.is_ascii_alphanumeric() || c == '.' || c == '_'))
+                .filter(|w| !w.is_empty())
                 .collect();
-            let words: Vec<&str> = words.split('-').filter(|w| !w.is_empty()).collect();
             format!("{}-{}", input.slug(), words.join("-"))
         }
         None => input.slug(),
