@@ -293,7 +293,10 @@ fn report_writes_the_papers_table_over_finished_runs_and_marks_the_unfinished() 
         "{md}"
     );
     assert!(md.contains("| GBAC (not in the paper) | 2p x 20 |"), "{md}");
-    assert!(md.contains("| `g3` | 3 | 4k / 10k (unfinished) |"), "{md}");
+    assert!(
+        md.contains("| `g3` | GBAC, 3p x 40 | 3 | 4k / 10k (unfinished) |"),
+        "{md}"
+    );
     assert!(
         md.contains("| GBAC, seed 4 **(unfinished, not tested)** | 3p x 40 | - | - | 1 run, 3k of its 10k plan | -15.50 | not tested |"),
         "{md}"
@@ -307,7 +310,7 @@ fn report_writes_the_papers_table_over_finished_runs_and_marks_the_unfinished() 
     let pixels = pong(Algo::Gbac, 4, false).pixels_per_step();
     assert!(
         md.contains(&format!(
-            "| `g4` | 4 | 3k / 10k (unfinished) | -15.50 | not tested | - | 400 | {pixels} | - |"
+            "| `g4` | GBAC, 3p x 40 | 4 | 3k / 10k (unfinished) | -15.50 | not tested | - | 400 | {pixels} | - |"
         )),
         "{md}"
     );
@@ -403,4 +406,11 @@ fn runs_of_other_settings_are_rows_of_their_own_named_by_what_differs() {
         assert!(md.contains(&format!("![learning curve]({curve})")), "{md}");
     }
     assert!(md.contains("### GBAC, 3p x 40 (target_kl 0.03)"), "{md}");
+    // The runs' table names each run's row, settings included.
+    for (run, row) in [
+        ("d2", "GBAC, 3p x 40 (target_kl none)"),
+        ("k1", "GBAC, 3p x 40 (target_kl 0.03)"),
+    ] {
+        assert!(md.contains(&format!("| `{run}` | {row} |")), "{md}");
+    }
 }

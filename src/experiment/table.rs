@@ -693,9 +693,10 @@ fn game_markdown(t: &GameTable) -> String {
         }
     }
     md += "\ngbac's figures: the mean +- std over the row's finished, tested runs (those that trained their whole plan and were tested; a single run's spread is over its test episodes); any other run is a row of its own, marked unfinished or not tested, never averaged in. Max train avg.: the best 100-episode training average; test: 100 episodes of that checkpoint.\n\n";
-    md += "| run | seed | steps / plan | max train avg. | test | checkpoint | steps/s | pixels / step | parameters |\n";
-    md += "|---|---:|---|---:|---:|---|---:|---:|---:|\n";
+    md += "| run | row | seed | steps / plan | max train avg. | test | checkpoint | steps/s | pixels / step | parameters |\n";
+    md += "|---|---|---:|---|---:|---:|---|---:|---:|---:|\n";
     for row in &t.rows {
+        let title = row_title(row);
         for r in &row.runs {
             let name = r
                 .dir
@@ -703,7 +704,7 @@ fn game_markdown(t: &GameTable) -> String {
                 .map_or("?".into(), |n| n.to_string_lossy());
             let _ = writeln!(
                 md,
-                "| `{name}` | {} | {} / {}{} | {} | {} | {} | {:.0} | {} | {} |",
+                "| `{name}` | {title} | {} | {} / {}{} | {} | {} | {} | {:.0} | {} | {} |",
                 r.seed,
                 steps_name(r.steps),
                 steps_name(r.planned_steps),
