@@ -26,40 +26,55 @@ pub(crate) fn cores_since(start: Option<f64>, wall_s: f64) -> Option<f64> {
 mod tests {
     use super::*;
 
+    /// The CPU seconds of the calling thread alone.
+    #[cfg(target_os = "linux")]
+    fn thread_seconds() -> f64 {
+        let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
+        t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
+    }
+
+    /// The process clock counts every thread's CPU time, not the calling thread's alone:
+    /// over two threads that each burn 0.1 CPU seconds (by their own thread clocks), it
+    /// advances by at least both. CPU time, unlike wall time, does not depend on how busy
+    /// the machine is, so the check holds beside other tests and other processes.
     #[test]
     #[cfg(target_os = "linux")]
-    fn two_busy_threads_count_as_about_two_cores() {
-        let busy = || {
-            let t0 = std::time::Instant::now();
+    fn the_process_clock_counts_every_thread() {
+        let burn = || {
+            let t0 = thread_seconds();
             let mut x = 1.0f64;
-            while t0.elapsed().as_millis() < 200 {
-                x = std::hint::black_box(x * 1.000_000_1 + 1e-9);
+            while thread_seconds() - t0 < 0.1 {
+                for _ in 0..10_000 {
+                    x = std::hint::black_box(x * 1.000_000_1 + 1e-9);
+                }
             }
-            x
+            thread_seconds() - t0
         };
-        let start = process_seconds();
-        let t0 = std::time::Instant::now();
-        let one = cores_since(start, {
-            busy();
-            t0.elapsed().as_secs_f64()
-        })
-        .unwrap();
-        let start = process_seconds();
-        let t0 = std::time::Instant::now();
-        std::thread::scope(|s| {
-            s.spawn(busy);
-            busy();
+        let start = process_seconds().unwrap();
+        let (spawned, own) = std::thread::scope(|s| {
+            let spawned = s.spawn(burn);
+            let own = burn();
+            (spawned.join().unwrap(), own)
         });
-        let two = cores_since(start, t0.elapsed().as_secs_f64()).unwrap();
-        // One busy thread runs on at most one core; two run on more than one whenever the
-        // machine has a second core to give them (a loaded machine may not).
+        let counted = process_seconds().unwrap() - start;
+        assert!(spawned >= 0.1 && own >= 0.1, "{spawned} and {own}");
         assert!(
-            one > 0.2,
-            "a busy thread counted as {one} cores: the clock did not move"
+            counted >= (spawned + own) * 0.999,
+            "the process clock counted {counted} s of two threads' {spawned} + {own} s"
         );
-        assert!(one <= 1.05, "one thread counted as {one} cores");
-        assert!(two >= one * 0.9, "two threads {two} < one {one}");
-        assert!(two <= 2.05, "two threads counted as {two} cores");
+    }
+
+    #[test]
+    #[cfg(target_os = "linux")]
+    fn cores_are_cpu_seconds_over_wall_seconds() {
+        let start = process_seconds();
+        let t0 = thread_seconds();
+        while thread_seconds() - t0 < 0.05 {
+            std::hint::black_box(t0);
+        }
+        // At least this thread's 0.05 CPU seconds over a wall time of 0.1 s.
+        let cores = cores_since(start, 0.1).unwrap();
+        assert!(cores >= 0.5 * 0.999, "{cores}");
     }
 
     #[test]
