@@ -146,14 +146,14 @@ fn lines(path: &Path) -> usize {
 
 /// Starts the `game`'s trainer with `args` in a process group of its own (through `python`, which
 /// resets SIGINT to its default), waits for its second logged update, sends SIGINT to the
-/// whole group as a terminal's Ctrl-C does (`presses` times, 50 ms apart), and returns its
+/// whole group as a terminal's Ctrl-C does (once after each of `delays`), and returns its
 /// exit code and its stdout and stderr.
 fn ctrl_c_after_two_updates(
     python: &Python,
     game: Game,
     run_dir: &Path,
     args: &[String],
-    presses: usize,
+    delays: &[Duration],
 ) -> (i32, String) {
     let reset_sigint = "import os, signal, sys\n\
                         signal.signal(signal.SIGINT, signal.SIG_DFL)\n\
@@ -189,10 +189,8 @@ fn ctrl_c_after_two_updates(
         );
         std::thread::sleep(Duration::from_millis(20));
     }
-    for press in 0..presses {
-        if press > 0 {
-            std::thread::sleep(Duration::from_millis(50));
-        }
+    for &delay in delays {
+        std::thread::sleep(delay);
         let kill = Command::new("kill")
             .args(["-INT", "--", &format!("-{pgid}")])
             .status()
@@ -243,7 +241,8 @@ fn ctrl_c_on_gymnasium_pong_stops_cleanly_and_resumes_exactly() {
     let dir = tempfile::tempdir().unwrap();
     let stopped = dir.path().join("stopped");
     let args = pong_args(&stopped, "gymnasium");
-    let (code, text) = ctrl_c_after_two_updates(&python, Game::Pong, &stopped, &args, 1);
+    let (code, text) =
+        ctrl_c_after_two_updates(&python, Game::Pong, &stopped, &args, &[Duration::ZERO]);
     let ckpt = check_clean_stop(&stopped, code, &text, 16);
     assert!(
         !ckpt.env_state.is_empty() && !ckpt.rollout_state.is_empty(),
@@ -315,7 +314,8 @@ fn ctrl_c_on_car_racing_resumes_exactly_on_both_backends() {
         let stopped = dir.path().join("stopped");
         // 6 updates.
         let args = game_args(&stopped, name, 384);
-        let (code, text) = ctrl_c_after_two_updates(&python, Game::CarRacing, &stopped, &args, 1);
+        let (code, text) =
+            ctrl_c_after_two_updates(&python, Game::CarRacing, &stopped, &args, &[Duration::ZERO]);
         let ckpt = check_clean_stop(&stopped, code, &text, 6);
         assert!(
             !ckpt.env_state.is_empty(),
@@ -341,7 +341,8 @@ fn ctrl_c_on_envpool_pong_stops_cleanly_and_resumes_exactly() {
     let dir = tempfile::tempdir().unwrap();
     let stopped = dir.path().join("stopped");
     let args = pong_args(&stopped, "envpool");
-    let (code, text) = ctrl_c_after_two_updates(&python, Game::Pong, &stopped, &args, 1);
+    let (code, text) =
+        ctrl_c_after_two_updates(&python, Game::Pong, &stopped, &args, &[Duration::ZERO]);
     let ckpt = check_clean_stop(&stopped, code, &text, 16);
     assert!(
         !ckpt.env_state.is_empty(),
@@ -364,9 +365,16 @@ fn a_second_ctrl_c_stops_at_once_with_the_last_checkpoint() {
     };
     let dir = tempfile::tempdir().unwrap();
     let stopped = dir.path().join("stopped");
-    let mut args = pong_args(&stopped, "gymnasium");
+    // Both presses must come while an update runs: a press between two updates stops the
+    // run before the next one, in a few milliseconds (a fast machine's stop can end before
+    // a press 50 ms later). So updates of 2 envs x 1024 steps (seconds each), the first
+    // press 300 ms into the third update and the second 50 ms after it.
+    let mut args = game_args(&stopped, "gymnasium", 8 * 2048);
+    let steps = args.iter().position(|a| a == "--num-steps").unwrap();
+    args[steps + 1] = "1024".into();
     args.extend(["--checkpoint-every".into(), "1".into()]);
-    let (code, text) = ctrl_c_after_two_updates(&python, Game::Pong, &stopped, &args, 2);
+    let presses = [Duration::from_millis(300), Duration::from_millis(50)];
+    let (code, text) = ctrl_c_after_two_updates(&python, Game::Pong, &stopped, &args, &presses);
     assert_eq!(code, 130, "{text}");
     assert!(
         text.contains("SIGINT (Ctrl-C) again: stopping now"),
