@@ -367,8 +367,8 @@ fn a_second_ctrl_c_stops_at_once_with_the_last_checkpoint() {
     let stopped = dir.path().join("stopped");
     // Both presses must come while an update runs: a press between two updates stops the
     // run before the next one, in a few milliseconds (a fast machine's stop can end before
-    // a press 50 ms later). So updates of 2 envs x 1024 steps (seconds each), the first
-    // press 300 ms into the third update and the second 50 ms after it.
+    // a press 50 ms later). So updates of 2 envs x 1024 steps (about a second each on a
+    // 2-core Zen 5), the first press 300 ms into the third update, the second 50 ms after.
     let mut args = game_args(&stopped, "gymnasium", 8 * 2048);
     let steps = args.iter().position(|a| a == "--num-steps").unwrap();
     args[steps + 1] = "1024".into();
@@ -379,6 +379,10 @@ fn a_second_ctrl_c_stops_at_once_with_the_last_checkpoint() {
     assert!(
         text.contains("SIGINT (Ctrl-C) again: stopping now"),
         "{text}"
+    );
+    assert!(
+        !text.contains("stopped after"),
+        "the update ran to its end before the second press:\n{text}"
     );
     for bad in ["Traceback", "KeyboardInterrupt", "died"] {
         assert!(!text.contains(bad), "{bad:?} in the output:\n{text}");
