@@ -6,13 +6,19 @@
 pub(crate) fn process_seconds() -> Option<f64> {
     #[cfg(any(target_os = "linux", target_os = "android", target_vendor = "apple"))]
     {
-        let t = rustix::time::clock_gettime(rustix::time::ClockId::ProcessCPUTime);
-        Some(t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9)
+        Some(seconds(rustix::time::ClockId::ProcessCPUTime))
     }
     #[cfg(not(any(target_os = "linux", target_os = "android", target_vendor = "apple")))]
     {
         None
     }
+}
+
+/// The reading of `clock` in seconds.
+#[cfg(any(target_os = "linux", target_os = "android", target_vendor = "apple"))]
+fn seconds(clock: rustix::time::ClockId) -> f64 {
+    let t = rustix::time::clock_gettime(clock);
+    t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
 }
 
 /// Average cores busy since `start` ([`process_seconds`] then) over `wall_s` seconds of
@@ -29,8 +35,7 @@ mod tests {
     /// The CPU seconds of the calling thread alone.
     #[cfg(target_os = "linux")]
     fn thread_seconds() -> f64 {
-        let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
-        t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
+        seconds(rustix::time::ClockId::ThreadCPUTime)
     }
 
     /// The process clock counts every thread's CPU time, not the calling thread's alone:
