@@ -89,7 +89,12 @@ fn pong_args(run_dir: &Path, backend: &str) -> Vec<String> {
 
 /// A small run's flags: 2 envs x 32 steps, `total` steps, 1 test episode.
 fn game_args(run_dir: &Path, backend: &str, total: u64) -> Vec<String> {
-    let total = total.to_string();
+    run_args(run_dir, backend, 32, total)
+}
+
+/// A small run's flags: 2 envs x `num_steps` steps, `total` steps, 1 test episode.
+fn run_args(run_dir: &Path, backend: &str, num_steps: u64, total: u64) -> Vec<String> {
+    let (num_steps, total) = (num_steps.to_string(), total.to_string());
     [
         "--run-dir",
         run_dir.to_str().unwrap(),
@@ -98,7 +103,7 @@ fn game_args(run_dir: &Path, backend: &str, total: u64) -> Vec<String> {
         "--num-envs",
         "2",
         "--num-steps",
-        "32",
+        &num_steps,
         "--num-minibatches",
         "2",
         "--total-steps",
@@ -369,9 +374,7 @@ fn a_second_ctrl_c_stops_at_once_with_the_last_checkpoint() {
     // run before the next one, in a few milliseconds (a fast machine's stop can end before
     // a press 50 ms later). So updates of 2 envs x 1024 steps (about a second each on a
     // 2-core Zen 5), the first press 300 ms into the third update, the second 50 ms after.
-    let mut args = game_args(&stopped, "gymnasium", 8 * 2048);
-    let steps = args.iter().position(|a| a == "--num-steps").unwrap();
-    args[steps + 1] = "1024".into();
+    let mut args = run_args(&stopped, "gymnasium", 1024, 8 * 2048);
     args.extend(["--checkpoint-every".into(), "1".into()]);
     let presses = [Duration::from_millis(300), Duration::from_millis(50)];
     let (code, text) = ctrl_c_after_two_updates(&python, Game::Pong, &stopped, &args, &presses);
