@@ -29,13 +29,22 @@ pub const WEIGHTS_FILE: &str = "best.ckpt";
 /// The largest weights file `export` writes: what a repository can carry without LFS.
 pub const MAX_WEIGHTS_BYTES: u64 = 10 << 20;
 
-/// Where this checkout keeps the pretrained agent of `game` (`assets/pretrained/<game>`,
-/// beside the crate's manifest).
+/// Where this checkout keeps the pretrained agent of `game`: `assets/pretrained/<game>`
+/// beside the manifest that `cargo run` or `cargo test` names at run time
+/// (`CARGO_MANIFEST_DIR`), else beside the one the binary was built from. The run-time
+/// one comes first because a binary built in one copy of the repository and found fresh
+/// by cargo in another (a shared target directory) would otherwise look in the first.
+///
+/// ```
+/// use gbac::experiment::{Game, pretrained};
+///
+/// let dir = pretrained::shipped(Game::Pong);
+/// assert!(dir.ends_with("assets/pretrained/pong"));
+/// ```
 pub fn shipped(game: Game) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("assets")
-        .join("pretrained")
-        .join(game.name())
+    let root = std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
+    root.join("assets").join("pretrained").join(game.name())
 }
 
 fn sha256_hex(bytes: &[u8]) -> String {
