@@ -736,6 +736,37 @@ fn an_exported_agent_is_checked_and_tested(run_dir: &Path, scratch: &Path) {
     );
 }
 
+/// The Pong agent this repository ships (`assets/pretrained/pong`, from GBAC 3p x 40's seed-1
+/// run planned for 15M): its sums check out, its weights fit the model its experiment
+/// describes, and it acts on Pong's frames. Its 100-episode test is `cargo run --release
+/// --example pong -- eval --pretrained` (docs/results.md gives its figures).
+#[test]
+fn the_shipped_pong_agent_checks_out_and_acts() {
+    use gbac::experiment::{TrainedAgent, pretrained};
+    use gbac::spaces::Actions;
+    let dir = pretrained::shipped(Game::Pong);
+    pretrained::verify(&dir).unwrap();
+    let exp = Experiment::load(&dir).unwrap();
+    assert_eq!((exp.algo, exp.patches, exp.glimpse), (Algo::Gbac, 3, 40));
+    assert_eq!((exp.train.seed, exp.train.total_timesteps), (1, 15_000_000));
+    let mut agent = TrainedAgent::open(&dir).unwrap();
+    let best = agent.checkpoint_meta().best_avg_return;
+    assert!(best.is_some_and(|b| b > 19.0), "{best:?}");
+    let shape = agent.frame_shape();
+    assert_eq!((shape.height, shape.width), (210, 160));
+    let frames = vec![0u8; 2 * shape.channels * shape.height * shape.width];
+    let step = agent.act(&frames, &[true, true]).unwrap();
+    match &step.actions {
+        Actions::Discrete(a) => assert!(a.len() == 2 && a.iter().all(|&a| a < 6), "{a:?}"),
+        other => panic!("Pong's actions are discrete, not {other:?}"),
+    }
+    let locations = step.glimpse_locations.unwrap();
+    assert!(
+        locations.iter().flatten().all(|c| (-1.0..=1.0).contains(c)),
+        "{locations:?}"
+    );
+}
+
 /// A run that stopped before its first checkpoint (killed in update 1, a missing Python, a
 /// bad coefficient) is not a dead end: the same command starts it again, and so does
 /// `--resume`; what the lost attempt logged is dropped; a different run is still refused.
