@@ -549,6 +549,66 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
             .join("catch-gbac-2px12-s3-heatmap.png")
             .is_file()
     );
+    // The seeds' records, without checkpoints, report the same row and pictures.
+    let records = dir.path().join("records");
+    for seed in [3, 4] {
+        let name = format!("catch-gbac-2p12-s{seed}");
+        catch_cmd(&[
+            "record",
+            "--run-dir",
+            root.join(&name).to_str().unwrap(),
+            "--out",
+            records.join(&name).to_str().unwrap(),
+        ])
+        .unwrap();
+        let mut kept: Vec<String> = std::fs::read_dir(records.join(&name))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        kept.sort();
+        assert_eq!(
+            kept,
+            [
+                "episodes.jsonl",
+                "experiment.json",
+                "heatmap.png",
+                "results.json"
+            ]
+        );
+    }
+    let from_records = records.join("report");
+    catch_cmd(&[
+        "report",
+        records.to_str().unwrap(),
+        "--out",
+        from_records.to_str().unwrap(),
+    ])
+    .unwrap();
+    let again = std::fs::read_to_string(from_records.join("report.md")).unwrap();
+    let row = |md: &str| {
+        md.lines()
+            .find(|l| l.starts_with("| GBAC (not in the paper) | 2p x 12 |"))
+            .map(str::to_owned)
+    };
+    assert!(row(&again).is_some(), "{again}");
+    assert_eq!(row(&again), row(&report));
+    assert!(from_records.join("catch-gbac-2px12-curve.png").is_file());
+    assert!(
+        from_records
+            .join("catch-gbac-2px12-s3-heatmap.png")
+            .is_file()
+    );
+    let untested = dir.path().join("untested");
+    std::fs::create_dir_all(&untested).unwrap();
+    std::fs::copy(
+        run_dir.join(gbac::experiment::EXPERIMENT_FILE),
+        untested.join(gbac::experiment::EXPERIMENT_FILE),
+    )
+    .unwrap();
+    let err = gbac::experiment::record::write(&untested, &records.join("x"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("only a tested run is recorded"), "{err}");
     // Both seeds' updates in one diagnostics picture, found under their parent; a run
     // without an update yet is an error that says so (a folder without runs: above).
     let out = root.join("diag").join("both.png");
@@ -570,6 +630,49 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
     std::fs::write(fresh.join("metrics.jsonl"), "").unwrap();
     let err = diagnostics(&[&fresh], &out).unwrap_err().to_string();
     assert!(err.contains("no update in its metrics.jsonl"), "{err}");
+    // The seeds' command again with --resume passes over the finished and tested seeds
+    // (nothing trains, nothing is tested again) and reports them; a longer plan is trained
+    // and tested.
+    let seeds_again = |total: &str, seeds: &str| {
+        catch_cmd(&[
+            "seeds",
+            "--seeds",
+            seeds,
+            "--total-steps",
+            total,
+            "--eval-episodes",
+            "4",
+            "--run-dir",
+            root.to_str().unwrap(),
+            "--resume",
+        ])
+        .unwrap();
+    };
+    let tested_at = |seed: u64| {
+        let path = root
+            .join(format!("catch-gbac-2p12-s{seed}"))
+            .join("results.json");
+        (
+            std::fs::read(&path).unwrap(),
+            path.metadata().unwrap().modified().unwrap(),
+        )
+    };
+    let (s3, s4) = (tested_at(3), tested_at(4));
+    std::fs::remove_file(root.join("report").join("report.md")).unwrap();
+    seeds_again("2048", "2");
+    assert_eq!((tested_at(3), tested_at(4)), (s3.clone(), s4.clone()));
+    let report = std::fs::read_to_string(root.join("report").join("report.md")).unwrap();
+    assert!(report.contains("2 runs (seeds 3, 4), 2k"), "{report}");
+    seeds_again("3072", "1");
+    assert_eq!(Results::load(&run_dir).unwrap().steps, 3072);
+    assert_ne!(tested_at(3).1, s3.1, "the longer plan is tested");
+    assert_eq!(tested_at(4), s4, "seed 4 is not in the command");
+}
+
+/// The Catch example's command line with `args`, run.
+fn catch_cmd(args: &[&str]) -> gbac::experiment::Result<()> {
+    let cli = Cli::try_parse_from(["catch"].iter().chain(args)).unwrap();
+    run(Game::Catch, cli)
 }
 
 fn catch_eval(args: &[&str]) -> gbac::experiment::Result<()> {

@@ -70,6 +70,17 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Keep a tested run's record (experiment.json, results.json, episodes.jsonl, heatmap.png;
+    /// no checkpoints) in a folder of its own, e.g. under docs/results/runs/: `report`
+    /// reads it as it reads the run.
+    Record {
+        /// The run directory.
+        #[arg(long)]
+        run_dir: PathBuf,
+        /// The folder to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Train and test N seeds (seed, seed+1, ...) and report mean +- std over them.
     Seeds {
         /// How many seeds.
@@ -527,6 +538,17 @@ pub fn run(game: Game, cli: Cli) -> Result<()> {
             );
             Ok(())
         }
+        Some(Command::Record { run_dir, out }) => {
+            let bytes = super::record::write(&run_dir, &out)?;
+            println!(
+                "recorded {} in {} ({:.2} MB; `report {}` reads it)",
+                run_dir.display(),
+                out.display(),
+                bytes as f64 / 1e6,
+                out.display()
+            );
+            Ok(())
+        }
         Some(Command::Seeds {
             seeds,
             parallel,
@@ -772,6 +794,16 @@ fn run_and_report(
     report(&dirs, &root.join("report"))
 }
 
+/// Whether `dir` holds `exp`'s run trained to its plan and tested for its episodes: a
+/// `results.json` of at least the planned steps and of `exp.eval_episodes` episodes. With
+/// `--resume`, `seeds` and `sweep` pass over such a run instead of testing it again; a run
+/// given a longer `--total-steps`, or other test episodes, is not passed over.
+fn finished_and_tested(exp: &Experiment, dir: &Path) -> bool {
+    super::Results::load(dir).is_ok_and(|r| {
+        r.steps >= exp.train.steps_to_train() && r.test_episodes == exp.eval_episodes
+    })
+}
+
 fn run_all(
     runs: &[SweepRun],
     parallel: bool,
@@ -779,11 +811,29 @@ fn run_all(
     options: RunOptions,
     root: &Path,
 ) -> Result<()> {
+    let done: Vec<bool> = runs
+        .iter()
+        .map(|run| resume && finished_and_tested(&run.experiment, &run.dir))
+        .collect();
+    for (run, _) in runs.iter().zip(&done).filter(|(_, done)| **done) {
+        println!(
+            "{}: finished and tested ({} in {}), passed over",
+            run.experiment.run_name(),
+            super::results::RESULTS_FILE,
+            run.dir.display()
+        );
+    }
+    let runs: Vec<SweepRun> = runs
+        .iter()
+        .zip(&done)
+        .filter(|(_, done)| !**done)
+        .map(|(run, _)| run.clone())
+        .collect();
     if !parallel {
         for SweepRun {
             experiment: exp,
             dir,
-        } in runs
+        } in &runs
         {
             train_and_test(
                 exp,
@@ -800,12 +850,12 @@ fn run_all(
     }
     let exe = std::env::current_exe()?;
     // Each child reads the very experiment this process built, from a file.
-    write_experiment_files(runs, root)?;
+    write_experiment_files(&runs, root)?;
     let mut children = Vec::new();
     for SweepRun {
         experiment: exp,
         dir,
-    } in runs
+    } in &runs
     {
         std::fs::create_dir_all(dir)?;
         let log = std::fs::File::create(dir.join("stdout.log"))?;

@@ -38,6 +38,8 @@ mod game;
 #[cfg(feature = "runner")]
 pub mod pretrained;
 #[cfg(feature = "runner")]
+pub mod record;
+#[cfg(feature = "runner")]
 pub mod report;
 mod results;
 mod settings;

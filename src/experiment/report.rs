@@ -647,13 +647,44 @@ fn test_retina(exp: &Experiment, recording: &Recording) -> Result<Option<Retina>
 /// The run's pictures, into `out`: `learning_curve.png` from `dir`'s training episodes
 /// (skipped, with a line that says so, where `dir` has none), `update_diagnostics.png` from
 /// its `metrics.jsonl` (where it has one), for models with glimpses `heatmap.png`;
-/// `episode.gif` for all.
+/// `episode.gif` for all. An exported agent's directory, with neither file, gets one line
+/// that says so instead of two about what is missing.
 pub(super) fn run_images(
     exp: &Experiment,
     dir: &Path,
     out: &Path,
     recording: &Recording,
 ) -> Result<()> {
+    let run = RunDir::new(dir);
+    if !run.episodes().exists() && !run.metrics().exists() {
+        // An exported agent: a checkpoint and its settings, no training record.
+        println!(
+            "{} holds no training record (episodes.jsonl, metrics.jsonl): the test's pictures only",
+            dir.display()
+        );
+    } else {
+        run_record_images(exp, dir, out)?;
+    }
+    let retina = test_retina(exp, recording)?;
+    if let Some(retina) = &retina
+        && !recording.is_empty()
+    {
+        heatmap(
+            recording,
+            retina,
+            &format!("glimpse centres, one test episode ({})", exp.run_name()),
+            &out.join("heatmap.png"),
+        )?;
+    }
+    if !recording.is_empty() {
+        episode_gif(recording, retina.as_ref(), &out.join("episode.gif"), 250)?;
+    }
+    Ok(())
+}
+
+/// `learning_curve.png` and `update_diagnostics.png` of a run with a training record (a line
+/// for each one its record is too short for).
+fn run_record_images(exp: &Experiment, dir: &Path, out: &Path) -> Result<()> {
     let episodes = read_episodes(dir).unwrap_or_default();
     if episodes.is_empty() {
         println!(
@@ -679,20 +710,6 @@ pub(super) fn run_images(
             &exp.summary_line(),
             &out.join("update_diagnostics.png"),
         )?;
-    }
-    let retina = test_retina(exp, recording)?;
-    if let Some(retina) = &retina
-        && !recording.is_empty()
-    {
-        heatmap(
-            recording,
-            retina,
-            &format!("glimpse centres, one test episode ({})", exp.run_name()),
-            &out.join("heatmap.png"),
-        )?;
-    }
-    if !recording.is_empty() {
-        episode_gif(recording, retina.as_ref(), &out.join("episode.gif"), 250)?;
     }
     Ok(())
 }
