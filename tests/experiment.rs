@@ -572,7 +572,8 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
                 "episodes.jsonl",
                 "experiment.json",
                 "heatmap.png",
-                "results.json"
+                "results.json",
+                "starts.jsonl"
             ]
         );
     }
@@ -665,6 +666,24 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
     assert!(report.contains("2 runs (seeds 3, 4), 2k"), "{report}");
     seeds_again("3072", "1");
     assert_eq!(Results::load(&run_dir).unwrap().steps, 3072);
+    // Each start says where it trained from, on which CPU; one kind is one span.
+    let starts = gbac::experiment::starts::read(&run_dir).unwrap();
+    let here = gbac::experiment::starts::Start::here(0);
+    assert_eq!(
+        starts
+            .iter()
+            .map(|s| (s.global_step, s.simd.as_str(), s.cpu.as_str()))
+            .collect::<Vec<_>>(),
+        [
+            (0, here.simd.as_str(), here.cpu.as_str()),
+            (2048, here.simd.as_str(), here.cpu.as_str())
+        ]
+    );
+    let report = std::fs::read_to_string(root.join("report").join("report.md")).unwrap();
+    assert!(
+        report.contains(&format!("| {} ({}) 0-3k |", here.simd, here.cpu)),
+        "{report}"
+    );
     assert_ne!(tested_at(3).1, s3.1, "the longer plan is tested");
     assert_eq!(tested_at(4), s4, "seed 4 is not in the command");
 }

@@ -182,6 +182,18 @@ fn report_writes_the_papers_table_over_finished_runs_and_marks_the_unfinished() 
         root.join("nothing-here"),
     ];
     std::fs::create_dir_all(root.join("nothing-here")).unwrap();
+    // g4 started on one CPU kind, was resumed on another at 2,048 steps and again on the
+    // first at 1,024 (from an older checkpoint): the second kind's steps are gone.
+    let start = |step: u64, simd: &str| {
+        format!(
+            "{{\"global_step\":{step},\"unix_time\":0,\"cpu\":\"EPYC\",\"simd\":\"{simd}\",\"binary\":\"pong\",\"version\":\"0\"}}\n"
+        )
+    };
+    std::fs::write(
+        root.join("g4").join("starts.jsonl"),
+        start(0, "AVX2") + &start(2048, "AVX-512") + &start(1024, "AVX2") + &start(2048, "AVX-512"),
+    )
+    .unwrap();
 
     let report = build_report(&dirs).unwrap();
     assert_eq!(report.games.len(), 1);
@@ -246,6 +258,16 @@ fn report_writes_the_papers_table_over_finished_runs_and_marks_the_unfinished() 
         (3_072, Some(-15.5), None, None)
     );
     assert!((g4.steps_per_s - 400.0).abs() < 1e-9, "{}", g4.steps_per_s);
+    let spans: Vec<(u64, u64, &str)> = g4
+        .trained_on
+        .iter()
+        .map(|s| (s.from, s.to, s.simd.as_str()))
+        .collect();
+    assert_eq!(spans, [(0, 2048, "AVX2"), (2048, 3072, "AVX-512")]);
+    assert!(
+        g.runs[0].trained_on.is_empty(),
+        "no starts.jsonl: nothing said"
+    );
     assert_eq!(
         (
             unfinished[0].seed,
@@ -310,7 +332,7 @@ fn report_writes_the_papers_table_over_finished_runs_and_marks_the_unfinished() 
     let pixels = pong(Algo::Gbac, 4, false).pixels_per_step();
     assert!(
         md.contains(&format!(
-            "| `g4` | GBAC, 3p x 40 | 4 | 3k / 10k (unfinished) | -15.50 | not tested | - | 400 | {pixels} | - |"
+            "| `g4` | GBAC, 3p x 40 | 4 | 3k / 10k (unfinished) | -15.50 | not tested | - | 400 | {pixels} | - | AVX2 (EPYC) 0-2k; AVX-512 (EPYC) 2k-3k |"
         )),
         "{md}"
     );

@@ -45,6 +45,7 @@ mod results;
 mod settings;
 #[cfg(feature = "runner")]
 mod signals;
+pub mod starts;
 #[cfg(feature = "runner")]
 pub mod sweep;
 #[cfg(feature = "runner")]

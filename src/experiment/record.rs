@@ -4,7 +4,8 @@
 //! directories are gone, and gather seeds that trained on different machines.
 //!
 //! A record holds `experiment.json`, `results.json` (the test), `episodes.jsonl` (the
-//! training episodes: `report`'s curves) and, where the run has one, `heatmap.png`.
+//! training episodes: `report`'s curves) and, where the run has them, `heatmap.png` and
+//! `starts.jsonl` (which CPU trained which steps).
 //!
 //! ```no_run
 //! use gbac::experiment::record;
@@ -23,13 +24,10 @@ use super::results::RESULTS_FILE;
 use super::{EXPERIMENT_FILE, Experiment, Result, Results};
 use gbac_ppo::RunDir;
 
-/// The files a record holds, in this order; the last is copied only where the run has it.
-pub const RECORD_FILES: [&str; 4] = [
-    EXPERIMENT_FILE,
-    RESULTS_FILE,
-    "episodes.jsonl",
-    "heatmap.png",
-];
+/// The files a record holds.
+pub const RECORD_FILES: [&str; 3] = [EXPERIMENT_FILE, RESULTS_FILE, "episodes.jsonl"];
+/// The files a record holds where the run has them.
+pub const RECORD_FILES_IF_ANY: [&str; 2] = ["heatmap.png", super::starts::STARTS_FILE];
 
 /// Writes the record of the tested run in `run_dir` into `out` (created if missing; its
 /// record files are replaced) and returns the bytes written.
@@ -66,9 +64,12 @@ pub fn write(run_dir: &Path, out: &Path) -> Result<u64> {
     }
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     let mut bytes = 0;
-    for (k, file) in RECORD_FILES.iter().enumerate() {
+    for (file, optional) in RECORD_FILES
+        .iter()
+        .map(|f| (f, false))
+        .chain(RECORD_FILES_IF_ANY.iter().map(|f| (f, true)))
+    {
         let src = run_dir.join(file);
-        let optional = k == RECORD_FILES.len() - 1;
         if optional && !src.is_file() {
             continue;
         }

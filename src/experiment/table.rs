@@ -264,6 +264,8 @@ pub struct RunRow {
     pub pixels_per_step: usize,
     /// Parameters of the model (known once tested).
     pub parameters: Option<usize>,
+    /// Which CPU trained which steps, from its `starts.jsonl` (empty where the run has none).
+    pub trained_on: Vec<super::starts::Segment>,
 }
 
 impl RunRow {
@@ -408,6 +410,7 @@ fn run_row(dir: &Path) -> Result<Loaded> {
         steps_per_s,
         pixels_per_step: exp.pixels_per_step(),
         parameters,
+        trained_on: super::starts::segments(&super::starts::read(dir)?, steps),
     };
     Ok(Loaded {
         game: exp.game_name(),
@@ -692,9 +695,9 @@ fn game_markdown(t: &GameTable) -> String {
             );
         }
     }
-    md += "\ngbac's figures: the mean +- std over the row's finished, tested runs (those that trained their whole plan and were tested; a single run's spread is over its test episodes); any other run is a row of its own, marked unfinished or not tested, never averaged in. Max train avg.: the best 100-episode training average; test: 100 episodes of that checkpoint.\n\n";
-    md += "| run | row | seed | steps / plan | max train avg. | test | checkpoint | steps/s | pixels / step | parameters |\n";
-    md += "|---|---|---:|---|---:|---:|---|---:|---:|---:|\n";
+    md += "\ngbac's figures: the mean +- std over the row's finished, tested runs (those that trained their whole plan and were tested; a single run's spread is over its test episodes); any other run is a row of its own, marked unfinished or not tested, never averaged in. Max train avg.: the best 100-episode training average; test: 100 episodes of that checkpoint. Trained on: the CPU that trained each span of steps, from the run's `starts.jsonl` (a run repeats exactly only on one kind of CPU; `-` where the run predates the file).\n\n";
+    md += "| run | row | seed | steps / plan | max train avg. | test | checkpoint | steps/s | pixels / step | parameters | trained on |\n";
+    md += "|---|---|---:|---|---:|---:|---|---:|---:|---:|---|\n";
     for row in &t.rows {
         let title = row_title(row);
         for r in &row.runs {
@@ -704,7 +707,7 @@ fn game_markdown(t: &GameTable) -> String {
                 .map_or("?".into(), |n| n.to_string_lossy());
             let _ = writeln!(
                 md,
-                "| `{name}` | {title} | {} | {} / {}{} | {} | {} | {} | {:.0} | {} | {} |",
+                "| `{name}` | {title} | {} | {} / {}{} | {} | {} | {} | {:.0} | {} | {} | {} |",
                 r.seed,
                 steps_name(r.steps),
                 steps_name(r.planned_steps),
@@ -714,7 +717,12 @@ fn game_markdown(t: &GameTable) -> String {
                 r.checkpoint.as_deref().unwrap_or("-"),
                 r.steps_per_s,
                 r.pixels_per_step,
-                r.parameters.map_or("-".into(), |p| p.to_string())
+                r.parameters.map_or("-".into(), |p| p.to_string()),
+                if r.trained_on.is_empty() {
+                    "-".into()
+                } else {
+                    super::starts::describe(&r.trained_on)
+                }
             );
         }
     }

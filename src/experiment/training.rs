@@ -211,6 +211,13 @@ impl Experiment {
                 #[cfg(feature = "runner")]
                 let _stop = super::signals::StopGuard::install(trainer.stop_handle())?;
                 println!("{}: {}", exp.run_name(), exp.summary_line());
+                // Which machine trains from here: a run resumed on another CPU kind is
+                // another draw from there on (`report` says which kind trained what). A
+                // run with nothing left to train starts nothing.
+                let from = trainer.updates_done() * exp.train.batch_size() as u64;
+                if from < exp.train.steps_to_train() {
+                    super::starts::append(self.dir, &super::starts::Start::here(from))?;
+                }
                 Ok(trainer.train()?)
             }
         }
