@@ -70,9 +70,9 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Keep a tested run's record (experiment.json, results.json, episodes.jsonl, heatmap.png;
-    /// no checkpoints) in a folder of its own, e.g. under docs/results/runs/: `report`
-    /// reads it as it reads the run.
+    /// Keep a tested run's record (experiment.json, results.json, episodes.jsonl, heatmap.png,
+    /// starts.jsonl; no checkpoints) in a folder of its own, e.g. under docs/results/runs/:
+    /// `report` reads it as it reads the run.
     Record {
         /// The run directory.
         #[arg(long)]
