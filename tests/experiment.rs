@@ -610,6 +610,18 @@ fn a_short_multi_seed_catch_run_reports_a_table_and_pictures() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("only a tested run is recorded"), "{err}");
+    // Recorded again over seed 3's record, a run without the optional files leaves none of
+    // the old ones behind (an old starts.jsonl would say the wrong CPUs trained it).
+    let bare = dir.path().join("bare");
+    std::fs::create_dir_all(&bare).unwrap();
+    for file in gbac::experiment::record::RECORD_FILES {
+        std::fs::copy(root.join("catch-gbac-2p12-s3").join(file), bare.join(file)).unwrap();
+    }
+    let old = records.join("catch-gbac-2p12-s3");
+    gbac::experiment::record::write(&bare, &old).unwrap();
+    for file in gbac::experiment::record::RECORD_FILES_IF_ANY {
+        assert!(!old.join(file).exists(), "{file} left behind");
+    }
     // Both seeds' updates in one diagnostics picture, found under their parent; a run
     // without an update yet is an error that says so (a folder without runs: above).
     let out = root.join("diag").join("both.png");

@@ -30,7 +30,8 @@ pub const RECORD_FILES: [&str; 3] = [EXPERIMENT_FILE, RESULTS_FILE, "episodes.js
 pub const RECORD_FILES_IF_ANY: [&str; 2] = ["heatmap.png", super::starts::STARTS_FILE];
 
 /// Writes the record of the tested run in `run_dir` into `out` (created if missing; its
-/// record files are replaced) and returns the bytes written.
+/// record files are replaced, and an optional one the run lacks is removed) and returns the
+/// bytes written.
 ///
 /// # Errors
 /// `run_dir` is not a run, or not tested (no `results.json`), or has no `episodes.jsonl`;
@@ -70,11 +71,16 @@ pub fn write(run_dir: &Path, out: &Path) -> Result<u64> {
         .chain(RECORD_FILES_IF_ANY.iter().map(|f| (f, true)))
     {
         let src = run_dir.join(file);
+        let dst = out.join(file);
         if optional && !src.is_file() {
+            // An older record's file that this run lacks would be read as this run's.
+            if dst.is_file() {
+                std::fs::remove_file(&dst)
+                    .map_err(|e| format!("cannot remove {}: {e}", dst.display()))?;
+            }
             continue;
         }
         // Through a temp file and a rename: a record is never half written.
-        let dst = out.join(file);
         let tmp = out.join(format!(".{file}.tmp"));
         bytes += std::fs::copy(&src, &tmp)
             .map_err(|e| format!("cannot copy {} to {}: {e}", src.display(), tmp.display()))?;
