@@ -811,11 +811,11 @@ fn run_all(
     options: RunOptions,
     root: &Path,
 ) -> Result<()> {
-    let done: Vec<bool> = runs
+    let (done, runs): (Vec<SweepRun>, Vec<SweepRun>) = runs
         .iter()
-        .map(|run| resume && finished_and_tested(&run.experiment, &run.dir))
-        .collect();
-    for (run, _) in runs.iter().zip(&done).filter(|(_, done)| **done) {
+        .cloned()
+        .partition(|run| resume && finished_and_tested(&run.experiment, &run.dir));
+    for run in &done {
         println!(
             "{}: finished and tested ({} in {}), passed over",
             run.experiment.run_name(),
@@ -823,12 +823,6 @@ fn run_all(
             run.dir.display()
         );
     }
-    let runs: Vec<SweepRun> = runs
-        .iter()
-        .zip(&done)
-        .filter(|(_, done)| !**done)
-        .map(|(run, _)| run.clone())
-        .collect();
     if !parallel {
         for SweepRun {
             experiment: exp,
